@@ -1,0 +1,52 @@
+//! One module per subcommand.
+
+pub mod convert;
+pub mod info;
+
+/// What every subcommand is told about the session.
+pub struct Ctx {
+    pub quiet: bool,
+}
+
+impl Ctx {
+    pub fn progress(&self) -> crate::progress::Bar {
+        crate::progress::Bar::new(self.quiet)
+    }
+
+    /// A human summary line on stderr (silent with `-q`).
+    pub fn say(&self, msg: impl AsRef<str>) {
+        if !self.quiet {
+            eprintln!("{}", msg.as_ref());
+        }
+    }
+}
+
+/// Flags every command that reads point files shares.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct InputArgs {
+    /// Column names of a text input, in order, e.g. `x,y,z,intensity` (`_` skips a column);
+    /// overrides the file's header line.
+    #[arg(long, value_delimiter = ',')]
+    pub columns: Option<Vec<String>>,
+    /// Field delimiter of a text input (`,` `;` `tab` `space`); found from the data by default.
+    #[arg(long)]
+    pub delimiter: Option<String>,
+}
+
+impl InputArgs {
+    pub fn read_options(&self) -> anyhow::Result<cambium::io::ReadOptions> {
+        let delimiter = match self.delimiter.as_deref() {
+            None => None,
+            Some("tab" | "\\t") => Some(b'\t'),
+            Some("space" | " ") => Some(b' '),
+            Some(s) if s.len() == 1 => Some(s.as_bytes()[0]),
+            Some(s) => anyhow::bail!("--delimiter: expected one character, 'tab' or 'space', got '{s}'"),
+        };
+        Ok(cambium::io::ReadOptions {
+            text: cambium::io::xyz::TextOptions {
+                columns: self.columns.clone(),
+                delimiter,
+            },
+        })
+    }
+}

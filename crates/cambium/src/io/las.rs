@@ -1,0 +1,983 @@
+//! LAS 1.0–1.4 and LAZ, point formats 0–10, through the `las`/`laz` crates.
+//!
+//! The `las` crate does the container work (header, VLRs, LAZ chunks, parallel decompression);
+//! cambium decodes the raw point records into columns itself, which keeps every attribute and
+//! extra byte and is several times faster than going through one `Point` struct a point.
+//! Before anything is allocated, the header is checked against the file's size, so a header that
+//! promises 10^12 points is refused at once.
+
+use super::error::{Error, Result};
+use super::Progress;
+use crate::cloud::{Bounds, Crs, ExtraColumn, LasLayout, PointCloud, RawVlr, ScalarType};
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
+use std::path::Path;
+
+/// Points decoded per chunk when streaming.
+pub const CHUNK_POINTS: u64 = 1 << 20;
+
+/// A LAZ chunk cannot compress a point record below this many bits on average; used only to
+/// refuse absurd headers (real LAZ files take 8–80 bits a point).
+const MIN_LAZ_BITS_PER_POINT: u64 = 1;
+
+/// What the header says, checked against the file.
+#[derive(Clone, Debug)]
+pub struct LasHeader {
+    pub version: (u8, u8),
+    pub point_format: u8,
+    pub compressed: bool,
+    pub record_len: u16,
+    pub point_count: u64,
+    pub points_by_return: Vec<u64>,
+    pub bounds: Bounds,
+    pub scale: [f64; 3],
+    pub offset: [f64; 3],
+    pub system_identifier: String,
+    pub generating_software: String,
+    pub creation_date: Option<String>,
+    pub crs: Option<Crs>,
+    pub extra_bytes: Vec<ExtraDescriptor>,
+    pub vlr_count: usize,
+    pub file_size: u64,
+}
+
+/// One field of the LAS extra-bytes VLR (LAS 1.4 R15 §2.5).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExtraDescriptor {
+    pub name: String,
+    pub ty: Option<ScalarType>,
+    /// Bytes of this field in a record (for `ty == None`, undocumented bytes).
+    pub size: usize,
+    pub scale: Option<f64>,
+    pub offset: Option<f64>,
+    pub description: String,
+}
+
+/// Minimal record length of each point format.
+pub fn base_record_len(format: u8) -> Option<u16> {
+    Some(match format {
+        0 => 20,
+        1 => 28,
+        2 => 26,
+        3 => 34,
+        4 => 57,
+        5 => 63,
+        6 => 30,
+        7 => 36,
+        8 => 38,
+        9 => 59,
+        10 => 67,
+        _ => return None,
+    })
+}
+
+fn le_u16(b: &[u8], o: usize) -> u16 {
+    u16::from_le_bytes([b[o], b[o + 1]])
+}
+fn le_u32(b: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes(b[o..o + 4].try_into().unwrap())
+}
+fn le_u64(b: &[u8], o: usize) -> u64 {
+    u64::from_le_bytes(b[o..o + 8].try_into().unwrap())
+}
+fn le_f64(b: &[u8], o: usize) -> f64 {
+    f64::from_le_bytes(b[o..o + 8].try_into().unwrap())
+}
+
+/// Checks the fixed part of a LAS header against the file before the `las` crate sees it.
+fn precheck(path: &Path, file: &mut File) -> Result<()> {
+    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if size == 0 {
+        return Err(Error::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let mut head = vec![0u8; 375.min(size as usize)];
+    file.read_exact(&mut head).map_err(|e| Error::io(path, e))?;
+    file.seek(SeekFrom::Start(0)).map_err(|e| Error::io(path, e))?;
+    if &head[..4.min(head.len())] != b"LASF" {
+        return Err(Error::format(
+            path,
+            format!(
+                "not a LAS/LAZ file: expected the signature 'LASF', found {:?}",
+                String::from_utf8_lossy(&head[..4.min(head.len())])
+            ),
+        ));
+    }
+    if head.len() < 227 {
+        return Err(Error::format(
+            path,
+            format!("truncated LAS header: the file has {size} bytes, a header needs at least 227"),
+        ));
+    }
+    let (major, minor) = (head[24], head[25]);
+    if major != 1 || minor > 4 {
+        return Err(Error::unsupported(
+            path,
+            format!("LAS version {major}.{minor} (cambium reads 1.0 to 1.4)"),
+        ));
+    }
+    let header_size = le_u16(&head, 94) as u64;
+    let offset_to_points = le_u32(&head, 96) as u64;
+    let format_byte = head[104];
+    let format = format_byte & 0x3f;
+    let compressed = format_byte & 0xc0 != 0;
+    let record_len = le_u16(&head, 105) as u64;
+    let legacy_count = le_u32(&head, 107) as u64;
+    let count = if minor >= 4 && head.len() >= 255 && header_size >= 375 {
+        let c = le_u64(&head, 247);
+        if c == 0 {
+            legacy_count
+        } else {
+            c
+        }
+    } else {
+        legacy_count
+    };
+    let Some(base) = base_record_len(format) else {
+        return Err(Error::unsupported(path, format!("point format {format} (LAS has 0 to 10)")));
+    };
+    if record_len < base as u64 {
+        return Err(Error::format(
+            path,
+            format!("point record length {record_len} is shorter than point format {format} needs ({base} bytes)"),
+        ));
+    }
+    if header_size < 227 || header_size > size {
+        return Err(Error::format(path, format!("header size {header_size} is impossible for a {size}-byte file")));
+    }
+    if offset_to_points > size {
+        return Err(Error::format(
+            path,
+            format!("truncated: the points should start at byte {offset_to_points} but the file has only {size} bytes"),
+        ));
+    }
+    let data = size - offset_to_points;
+    if !compressed {
+        let need = count.saturating_mul(record_len);
+        if need > data {
+            return Err(Error::format(
+                path,
+                format!(
+                    "truncated: the header promises {count} points ({need} bytes) but the file holds only {data} bytes of point data ({} whole points)",
+                    data / record_len
+                ),
+            ));
+        }
+    } else if count > data.saturating_mul(8) / MIN_LAZ_BITS_PER_POINT {
+        return Err(Error::format(
+            path,
+            format!("the header promises {count} points, impossible in {data} bytes of compressed point data: refusing to read"),
+        ));
+    }
+    Ok(())
+}
+
+fn open_las(path: &Path) -> Result<las::Reader> {
+    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+    precheck(path, &mut file)?;
+    let reader = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        las::Reader::new(BufReader::with_capacity(1 << 20, file))
+    }))
+    .map_err(|_| Error::format(path, "the LAS/LAZ decoder failed on this header"))?;
+    reader.map_err(|e| Error::format(path, format!("invalid LAS/LAZ header: {e}")))
+}
+
+fn raw_vlr(v: &las::Vlr) -> RawVlr {
+    RawVlr {
+        user_id: v.user_id.clone(),
+        record_id: v.record_id,
+        description: v.description.clone(),
+        data: v.data.clone(),
+    }
+}
+
+fn is_extra_bytes_vlr(v: &las::Vlr) -> bool {
+    v.user_id == "LASF_Spec" && v.record_id == 4
+}
+
+fn is_laz_vlr(v: &las::Vlr) -> bool {
+    v.user_id == "laszip encoded" && v.record_id == 22204
+}
+
+fn decode_crs(header: &las::Header) -> Option<Crs> {
+    let crs_vlrs: Vec<RawVlr> = header.all_vlrs().filter(|v| v.is_crs()).map(raw_vlr).collect();
+    if crs_vlrs.is_empty() {
+        return None;
+    }
+    let mut crs = Crs {
+        las_vlrs: crs_vlrs,
+        ..Crs::default()
+    };
+    if let Some(bytes) = header.get_wkt_crs_bytes() {
+        let text = String::from_utf8_lossy(bytes)
+            .trim_end_matches('\0')
+            .trim()
+            .to_string();
+        if !text.is_empty() {
+            crs.epsg = epsg_from_wkt(&text);
+            crs.wkt = Some(text);
+        }
+    }
+    if let Ok(Some(geo)) = header.get_geotiff_crs() {
+        if crs.epsg.is_none() {
+            crs.epsg = geo
+                .get_projected_crs_geo_key_value()
+                .or(geo.get_geodetic_crs_geo_key_value())
+                .filter(|&c| c != 0 && c != 32767)
+                .map(u32::from);
+        }
+        if crs.vertical_epsg.is_none() {
+            crs.vertical_epsg = geo
+                .get_vertical_crs_geo_key_value()
+                .filter(|&c| c != 0 && c != 32767)
+                .map(u32::from);
+        }
+    }
+    Some(crs)
+}
+
+/// The EPSG code in the outermost `AUTHORITY["EPSG","n"]` / `ID["EPSG",n]` of a WKT string.
+pub fn epsg_from_wkt(wkt: &str) -> Option<u32> {
+    // The CRS's own authority is the last one at nesting depth 1.
+    let bytes = wkt.as_bytes();
+    let mut depth = 0i32;
+    let mut found = None;
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'[' | b'(' => depth += 1,
+            b']' | b')' => depth -= 1,
+            _ => {
+                if depth == 1 {
+                    let rest = &wkt[i..];
+                    let up = rest.get(..10).unwrap_or(rest).to_ascii_uppercase();
+                    if up.starts_with("AUTHORITY[") || up.starts_with("ID[") {
+                        let inner = &rest[rest.find('[').unwrap() + 1..];
+                        let end = inner.find(']').unwrap_or(inner.len());
+                        let parts: Vec<&str> = inner[..end].split(',').collect();
+                        if parts.len() >= 2
+                            && parts[0].trim().trim_matches('"').eq_ignore_ascii_case("EPSG")
+                        {
+                            found = parts[1].trim().trim_matches('"').parse().ok();
+                        }
+                    }
+                }
+            }
+        }
+        i += 1;
+    }
+    found
+}
+
+fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<ExtraDescriptor>> {
+    let Some(vlr) = header.all_vlrs().find(|v| is_extra_bytes_vlr(v)) else {
+        return Ok(Vec::new());
+    };
+    if vlr.data.len() % 192 != 0 {
+        return Err(Error::format(
+            path,
+            format!("extra-bytes VLR has {} bytes, not a multiple of 192", vlr.data.len()),
+        ));
+    }
+    let mut out = Vec::new();
+    for d in vlr.data.chunks_exact(192) {
+        let data_type = d[2];
+        let options = d[3];
+        let name = String::from_utf8_lossy(&d[4..36])
+            .trim_end_matches('\0')
+            .trim()
+            .to_string();
+        let description = String::from_utf8_lossy(&d[160..192])
+            .trim_end_matches('\0')
+            .trim()
+            .to_string();
+        let scales = [le_f64(d, 112), le_f64(d, 120), le_f64(d, 128)];
+        let offsets = [le_f64(d, 136), le_f64(d, 144), le_f64(d, 152)];
+        let has_scale = options & 0x08 != 0;
+        let has_offset = options & 0x10 != 0;
+        if data_type == 0 {
+            out.push(ExtraDescriptor {
+                name,
+                ty: None,
+                size: options as usize,
+                scale: None,
+                offset: None,
+                description,
+            });
+            continue;
+        }
+        if data_type > 30 {
+            return Err(Error::unsupported(path, format!("extra-bytes data type {data_type} of '{name}'")));
+        }
+        let base = ScalarType::from_las_code((data_type - 1) % 10 + 1).unwrap();
+        let count = (data_type as usize - 1) / 10 + 1;
+        for k in 0..count {
+            out.push(ExtraDescriptor {
+                name: if count == 1 {
+                    name.clone()
+                } else {
+                    format!("{name}[{k}]")
+                },
+                ty: Some(base),
+                size: base.size(),
+                scale: has_scale.then_some(scales[k]),
+                offset: has_offset.then_some(offsets[k]),
+                description: description.clone(),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Reads the header of a LAS/LAZ file (and checks it against the file's size).
+pub fn read_header(path: &Path) -> Result<LasHeader> {
+    let reader = open_las(path)?;
+    let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    header_of(&reader, path, file_size)
+}
+
+fn header_of(reader: &las::Reader, path: &Path, file_size: u64) -> Result<LasHeader> {
+    let h = reader.header();
+    let fmt = h.point_format();
+    let format = fmt
+        .to_u8()
+        .map_err(|e| Error::format(path, format!("point format: {e}")))?;
+    let b = h.bounds();
+    let t = h.transforms();
+    let extra_bytes = decode_extra_descriptors(h, path)?;
+    let max_return = if fmt.is_extended { 15 } else { 5 };
+    Ok(LasHeader {
+        version: (h.version().major, h.version().minor),
+        point_format: format,
+        compressed: fmt.is_compressed,
+        record_len: fmt.len(),
+        point_count: h.number_of_points(),
+        points_by_return: (1..=max_return)
+            .map(|r| h.number_of_points_by_return(r).unwrap_or(0))
+            .collect(),
+        bounds: Bounds {
+            min: [b.min.x, b.min.y, b.min.z],
+            max: [b.max.x, b.max.y, b.max.z],
+        },
+        scale: [t.x.scale, t.y.scale, t.z.scale],
+        offset: [t.x.offset, t.y.offset, t.z.offset],
+        system_identifier: h.system_identifier().to_string(),
+        generating_software: h.generating_software().to_string(),
+        creation_date: h.date().map(|d| d.to_string()),
+        crs: decode_crs(h),
+        extra_bytes,
+        vlr_count: h.all_vlrs().count(),
+        file_size,
+    })
+}
+
+/// Streams a LAS/LAZ file as clouds of at most [`CHUNK_POINTS`] points.
+pub struct LasChunks {
+    reader: las::Reader,
+    header: LasHeader,
+    layout: LasLayout,
+    path: std::path::PathBuf,
+    read: u64,
+    buf: Option<las::PointData>,
+}
+
+impl LasChunks {
+    pub fn open(path: &Path) -> Result<LasChunks> {
+        let reader = open_las(path)?;
+        let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+        let header = header_of(&reader, path, file_size)?;
+        let h = reader.header();
+        let layout = LasLayout {
+            version: header.version,
+            point_format: header.point_format,
+            scale: header.scale,
+            offset: header.offset,
+            other_vlrs: h
+                .all_vlrs()
+                .filter(|v| !v.is_crs() && !is_extra_bytes_vlr(v) && !is_laz_vlr(v))
+                .map(raw_vlr)
+                .collect(),
+            system_identifier: header.system_identifier.clone(),
+            file_source_id: h.file_source_id(),
+            gps_time_standard: matches!(h.gps_time_type(), las::GpsTimeType::Standard),
+        };
+        Ok(LasChunks {
+            reader,
+            header,
+            layout,
+            path: path.to_path_buf(),
+            read: 0,
+            buf: None,
+        })
+    }
+
+    pub fn header(&self) -> &LasHeader {
+        &self.header
+    }
+
+    /// The next chunk, or `None` at the end.
+    pub fn next_chunk(&mut self) -> Result<Option<PointCloud>> {
+        let want = (self.header.point_count - self.read).min(CHUNK_POINTS);
+        if want == 0 {
+            return Ok(None);
+        }
+        let reader = &mut self.reader;
+        let buf = self
+            .buf
+            .get_or_insert_with(|| las::PointDataBuilder::new().for_header(reader.header()).build());
+        let got = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| reader.fill_points(want, buf)))
+            .map_err(|_| Error::point(&self.path, self.read, "the LAS/LAZ decoder failed (corrupt data?)"))?
+            .map_err(|e| {
+                Error::format(
+                    &self.path,
+                    format!(
+                        "truncated or corrupt point data: read {} of the {} points the header promises ({e})",
+                        self.read, self.header.point_count
+                    ),
+                )
+            })?;
+        if got < want {
+            return Err(Error::format(
+                &self.path,
+                format!(
+                    "truncated: the header promises {} points but the file holds only {}",
+                    self.header.point_count,
+                    self.read + got
+                ),
+            ));
+        }
+        let cloud = decode_records(
+            buf.raw_bytes(),
+            self.header.record_len as usize,
+            &self.header,
+            &self.layout,
+        );
+        self.read += got;
+        Ok(Some(cloud))
+    }
+}
+
+/// Reads the whole file.
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
+    let mut chunks = LasChunks::open(path)?;
+    let total = chunks.header.point_count;
+    progress.start(total, "reading");
+    let mut cloud: Option<PointCloud> = None;
+    while let Some(c) = chunks.next_chunk()? {
+        progress.inc(c.len() as u64);
+        match cloud.as_mut() {
+            None => {
+                let mut first = c;
+                reserve_all(&mut first, total as usize);
+                cloud = Some(first);
+            }
+            Some(acc) => acc.append(&c),
+        }
+    }
+    progress.finish();
+    Ok(cloud.unwrap_or_else(|| empty_cloud(&chunks.header, &chunks.layout)))
+}
+
+fn reserve_all(c: &mut PointCloud, total: usize) {
+    let extra = total.saturating_sub(c.len());
+    c.x.reserve(extra);
+    c.y.reserve(extra);
+    c.z.reserve(extra);
+}
+
+fn empty_cloud(h: &LasHeader, layout: &LasLayout) -> PointCloud {
+    decode_records(&[], h.record_len as usize, h, layout)
+}
+
+/// Decodes raw point records (LAS 1.4 R15 tables 7–16) into columns.
+fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLayout) -> PointCloud {
+    let n = bytes.len() / record_len;
+    let f = h.point_format;
+    let extended = f >= 6;
+    let has_gps = !matches!(f, 0 | 2);
+    let rgb_at = match f {
+        2 => Some(20),
+        3 | 5 => Some(28),
+        7 | 8 | 10 => Some(30),
+        _ => None,
+    };
+    let nir_at = match f {
+        8 | 10 => Some(36),
+        _ => None,
+    };
+    let wave_at = match f {
+        4 => Some(28),
+        5 => Some(34),
+        9 => Some(30),
+        10 => Some(38),
+        _ => None,
+    };
+    let [sx, sy, sz] = h.scale;
+    let [ox, oy, oz] = h.offset;
+    let mut c = PointCloud {
+        x: Vec::with_capacity(n),
+        y: Vec::with_capacity(n),
+        z: Vec::with_capacity(n),
+        ..PointCloud::default()
+    };
+    let mut intensity = Vec::with_capacity(n);
+    let mut ret = Vec::with_capacity(n);
+    let mut nret = Vec::with_capacity(n);
+    let mut class = Vec::with_capacity(n);
+    let mut flags = Vec::with_capacity(n);
+    let mut angle = Vec::with_capacity(n);
+    let mut user = Vec::with_capacity(n);
+    let mut psid = Vec::with_capacity(n);
+    let mut gps = Vec::with_capacity(if has_gps { n } else { 0 });
+    let mut rgb = Vec::with_capacity(if rgb_at.is_some() { n } else { 0 });
+    let mut nir = Vec::with_capacity(if nir_at.is_some() { n } else { 0 });
+    let mut wave = Vec::with_capacity(if wave_at.is_some() { n } else { 0 });
+    for r in bytes.chunks_exact(record_len) {
+        let xi = i32::from_le_bytes(r[0..4].try_into().unwrap());
+        let yi = i32::from_le_bytes(r[4..8].try_into().unwrap());
+        let zi = i32::from_le_bytes(r[8..12].try_into().unwrap());
+        c.x.push(xi as f64 * sx + ox);
+        c.y.push(yi as f64 * sy + oy);
+        c.z.push(zi as f64 * sz + oz);
+        intensity.push(le_u16(r, 12));
+        if extended {
+            ret.push(r[14] & 0x0f);
+            nret.push(r[14] >> 4);
+            let b = r[15];
+            // synthetic, key, withheld, overlap (bits 0-3), channel (4-5), dir (6), edge (7)
+            flags.push((b & 0x0f) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5 | ((b >> 4) & 3) << 6);
+            class.push(r[16]);
+            user.push(r[17]);
+            angle.push(i16::from_le_bytes([r[18], r[19]]) as f32 * 0.006);
+            psid.push(le_u16(r, 20));
+            gps.push(le_f64(r, 22));
+        } else {
+            let b = r[14];
+            ret.push(b & 0x07);
+            nret.push((b >> 3) & 0x07);
+            let cb = r[15];
+            class.push(cb & 0x1f);
+            flags.push(((cb >> 5) & 0x07) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5);
+            angle.push(r[16] as i8 as f32);
+            user.push(r[17]);
+            psid.push(le_u16(r, 18));
+            if has_gps {
+                gps.push(le_f64(r, 20));
+            }
+        }
+        if let Some(o) = rgb_at {
+            rgb.push([le_u16(r, o), le_u16(r, o + 2), le_u16(r, o + 4)]);
+        }
+        if let Some(o) = nir_at {
+            nir.push(le_u16(r, o));
+        }
+        if let Some(o) = wave_at {
+            wave.push(r[o..o + 29].try_into().unwrap());
+        }
+    }
+    c.intensity = Some(intensity);
+    c.return_number = Some(ret);
+    c.number_of_returns = Some(nret);
+    c.classification = Some(class);
+    c.flags = Some(flags);
+    c.scan_angle = Some(angle);
+    c.user_data = Some(user);
+    c.point_source_id = Some(psid);
+    if has_gps {
+        c.gps_time = Some(gps);
+    }
+    if rgb_at.is_some() {
+        c.rgb = Some(rgb);
+    }
+    if nir_at.is_some() {
+        c.nir = Some(nir);
+    }
+    if wave_at.is_some() {
+        c.waveform = Some(wave);
+    }
+    // Extra bytes: described fields first, then anything left over as raw bytes.
+    let base = base_record_len(f).unwrap() as usize;
+    let mut at = base;
+    let mut extras = Vec::new();
+    for d in &h.extra_bytes {
+        if at + d.size > record_len {
+            break;
+        }
+        match d.ty {
+            Some(ty) => {
+                let (s, o) = (d.scale.unwrap_or(1.0), d.offset.unwrap_or(0.0));
+                let values = bytes
+                    .chunks_exact(record_len)
+                    .map(|r| ty.read_le(&r[at..]) * s + o)
+                    .collect();
+                extras.push(ExtraColumn {
+                    name: d.name.clone(),
+                    ty,
+                    scale: d.scale,
+                    offset: d.offset,
+                    description: d.description.clone(),
+                    values,
+                });
+            }
+            None => {
+                for k in 0..d.size {
+                    extras.push(ExtraColumn::new(
+                        format!("{}[{k}]", d.name),
+                        ScalarType::U8,
+                        bytes.chunks_exact(record_len).map(|r| r[at + k] as f64).collect(),
+                    ));
+                }
+            }
+        }
+        at += d.size;
+    }
+    for k in at..record_len {
+        extras.push(ExtraColumn::new(
+            format!("extra_byte_{}", k - base),
+            ScalarType::U8,
+            bytes.chunks_exact(record_len).map(|r| r[k] as f64).collect(),
+        ));
+    }
+    c.extra = extras;
+    c.crs = h.crs.clone();
+    c.las = Some(layout.clone());
+    c
+}
+
+/// Options for LAS/LAZ output.
+#[derive(Clone, Debug, Default)]
+pub struct LasWriteOptions {
+    pub compress: bool,
+}
+
+/// The point format a cloud needs: the source's when it still holds everything, else the
+/// smallest format that carries every column present.
+fn choose_format(c: &PointCloud) -> u8 {
+    let needs_extended = c.classification.as_ref().is_some_and(|v| v.iter().any(|&x| x > 31))
+        || c.return_number.as_ref().is_some_and(|v| v.iter().any(|&x| x > 7))
+        || c.number_of_returns.as_ref().is_some_and(|v| v.iter().any(|&x| x > 7))
+        || c.flags.as_ref().is_some_and(|v| v.iter().any(|&x| x & 0xc8 != 0));
+    let src = c.las.as_ref().map(|l| l.point_format);
+    let extended = needs_extended || src.is_some_and(|f| f >= 6);
+    let gps = c.gps_time.is_some() || src.is_some_and(|f| !matches!(f, 0 | 2));
+    let rgb = c.rgb.is_some();
+    let nir = c.nir.is_some();
+    let wave = c.waveform.is_some();
+    if extended || nir {
+        match (rgb || nir, nir, wave) {
+            (false, _, false) => 6,
+            (true, false, false) => 7,
+            (true, true, false) => 8,
+            (false, _, true) => 9,
+            (true, _, true) => 10,
+        }
+    } else {
+        match (gps, rgb, wave) {
+            (false, false, false) => 0,
+            (true, false, false) => 1,
+            (false, true, false) => 2,
+            (true, true, false) => 3,
+            (_, false, true) => 4,
+            (_, true, true) => 5,
+        }
+    }
+}
+
+/// Scale and offset keeping the source's when they still fit the coordinates in i32, else
+/// millimetres with an offset at a round number below the minimum.
+fn choose_transform(c: &PointCloud, b: &Bounds) -> ([f64; 3], [f64; 3]) {
+    let fits = |scale: f64, offset: f64, lo: f64, hi: f64| {
+        let a = (lo - offset) / scale;
+        let z = (hi - offset) / scale;
+        a >= i32::MIN as f64 && z <= i32::MAX as f64
+    };
+    if let Some(l) = &c.las {
+        if b.is_empty() || (0..3).all(|k| fits(l.scale[k], l.offset[k], b.min[k], b.max[k])) {
+            return (l.scale, l.offset);
+        }
+    }
+    let mut scale = [0.001; 3];
+    let mut offset = [0.0; 3];
+    if !b.is_empty() {
+        for k in 0..3 {
+            offset[k] = (b.min[k] / 1000.0).floor() * 1000.0;
+            while !fits(scale[k], offset[k], b.min[k], b.max[k]) {
+                scale[k] *= 10.0;
+            }
+        }
+    }
+    (scale, offset)
+}
+
+fn extra_bytes_vlr(extra: &[ExtraColumn]) -> las::Vlr {
+    let mut data = Vec::with_capacity(192 * extra.len());
+    for c in extra {
+        let mut d = [0u8; 192];
+        d[2] = c.ty.las_code();
+        let mut options = 0u8;
+        let name = c.name.as_bytes();
+        d[4..4 + name.len().min(32)].copy_from_slice(&name[..name.len().min(32)]);
+        if let Some(s) = c.scale {
+            options |= 0x08;
+            d[112..120].copy_from_slice(&s.to_le_bytes());
+        }
+        if let Some(o) = c.offset {
+            options |= 0x10;
+            d[136..144].copy_from_slice(&o.to_le_bytes());
+        }
+        d[3] = options;
+        let desc = c.description.as_bytes();
+        d[160..160 + desc.len().min(32)].copy_from_slice(&desc[..desc.len().min(32)]);
+        data.extend_from_slice(&d);
+    }
+    las::Vlr {
+        user_id: "LASF_Spec".into(),
+        record_id: 4,
+        description: "extra bytes".into(),
+        data,
+    }
+}
+
+/// A GeoTIFF GeoKeyDirectory VLR naming an EPSG code (for CRSs that came without LAS VLRs).
+fn geokeys_vlr(epsg: u32, vertical: Option<u32>) -> las::Vlr {
+    let geographic = (4000..5000).contains(&epsg);
+    let mut keys: Vec<[u16; 4]> = vec![
+        [1024, 0, 1, if geographic { 2 } else { 1 }], // GTModelTypeGeoKey
+        [1025, 0, 1, 1],                              // GTRasterTypeGeoKey: PixelIsArea
+        [if geographic { 2048 } else { 3072 }, 0, 1, epsg.min(65535) as u16],
+    ];
+    if let Some(v) = vertical {
+        keys.push([4096, 0, 1, v.min(65535) as u16]);
+    }
+    let mut data = Vec::new();
+    for v in [1u16, 1, 0, keys.len() as u16] {
+        data.extend_from_slice(&v.to_le_bytes());
+    }
+    for k in &keys {
+        for v in k {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    las::Vlr {
+        user_id: "LASF_Projection".into(),
+        record_id: 34735,
+        description: "GeoKeyDirectoryTag".into(),
+        data,
+    }
+}
+
+fn to_las_vlr(v: &RawVlr) -> las::Vlr {
+    las::Vlr {
+        user_id: v.user_id.clone(),
+        record_id: v.record_id,
+        description: v.description.clone(),
+        data: v.data.clone(),
+    }
+}
+
+/// Writes a cloud as LAS or LAZ into `file` (which the caller commits).
+pub fn write(cloud: &PointCloud, file: File, path: &Path, opts: &LasWriteOptions, progress: &dyn Progress) -> Result<()> {
+    let err = |e: las::Error| Error::format(path, format!("LAS writer: {e}"));
+    let bounds = cloud.bounds();
+    let format = choose_format(cloud);
+    let (scale, offset) = choose_transform(cloud, &bounds);
+    let mut version = cloud.las.as_ref().map(|l| l.version).unwrap_or((1, 2));
+    let min_minor = match format {
+        0..=3 => 0,
+        4 | 5 => 3,
+        _ => 4,
+    };
+    if version.1 < min_minor {
+        version.1 = min_minor;
+    }
+    let mut has_wkt = false;
+    let mut b = las::Builder::from((version.0, version.1));
+    let mut pf = las::point::Format::new(format).map_err(err)?;
+    let extra_len: usize = cloud.extra.iter().map(|c| c.ty.size()).sum();
+    pf.extra_bytes = extra_len as u16;
+    pf.is_compressed = opts.compress;
+    b.point_format = pf;
+    b.transforms = las::Vector {
+        x: las::Transform { scale: scale[0], offset: offset[0] },
+        y: las::Transform { scale: scale[1], offset: offset[1] },
+        z: las::Transform { scale: scale[2], offset: offset[2] },
+    };
+    b.generating_software = format!("cambium {}", env!("CARGO_PKG_VERSION"));
+    if let Some(l) = &cloud.las {
+        b.system_identifier = l.system_identifier.clone();
+        b.file_source_id = l.file_source_id;
+        b.gps_time_type = if l.gps_time_standard {
+            las::GpsTimeType::Standard
+        } else {
+            las::GpsTimeType::Week
+        };
+        b.vlrs.extend(l.other_vlrs.iter().map(to_las_vlr));
+    } else {
+        b.system_identifier = "cambium".into();
+    }
+    if let Some(crs) = &cloud.crs {
+        if !crs.las_vlrs.is_empty() {
+            for v in &crs.las_vlrs {
+                if v.user_id == "LASF_Projection" && v.record_id == 2112 {
+                    has_wkt = true;
+                }
+                b.vlrs.push(to_las_vlr(v));
+            }
+        } else if let Some(e) = crs.epsg {
+            b.vlrs.push(geokeys_vlr(e, crs.vertical_epsg));
+        } else if let Some(w) = &crs.wkt {
+            has_wkt = true;
+            let mut data = w.as_bytes().to_vec();
+            data.push(0);
+            b.vlrs.push(las::Vlr {
+                user_id: "LASF_Projection".into(),
+                record_id: 2112,
+                description: "OGC WKT".into(),
+                data,
+            });
+        }
+    }
+    b.has_wkt_crs = has_wkt && version.1 >= 4;
+    if !cloud.extra.is_empty() {
+        b.vlrs.push(extra_bytes_vlr(&cloud.extra));
+    }
+    let header = b.into_header().map_err(err)?;
+    let mut writer = las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
+    let record_len = base_record_len(format).unwrap() as usize + extra_len;
+    let n = cloud.len();
+    progress.start(n as u64, "writing");
+    let inv = [1.0 / scale[0], 1.0 / scale[1], 1.0 / scale[2]];
+    let mut start = 0usize;
+    while start < n {
+        let end = (start + CHUNK_POINTS as usize).min(n);
+        let mut bytes = Vec::with_capacity((end - start) * record_len);
+        for i in start..end {
+            encode_record(cloud, i, format, &scale, &offset, &inv, &mut bytes).map_err(|m| Error::point(path, i as u64, m))?;
+        }
+        debug_assert_eq!(bytes.len(), (end - start) * record_len);
+        let pd = las::PointDataBuilder::new()
+            .for_header(writer.header())
+            .build_from_bytes(bytes)
+            .map_err(err)?;
+        writer.write_points(&pd).map_err(err)?;
+        progress.inc((end - start) as u64);
+        start = end;
+    }
+    writer.close().map_err(err)?;
+    progress.finish();
+    Ok(())
+}
+
+fn encode_record(
+    c: &PointCloud,
+    i: usize,
+    format: u8,
+    scale: &[f64; 3],
+    offset: &[f64; 3],
+    inv: &[f64; 3],
+    out: &mut Vec<u8>,
+) -> std::result::Result<(), String> {
+    let p = [c.x[i], c.y[i], c.z[i]];
+    for k in 0..3 {
+        if !p[k].is_finite() {
+            return Err(format!("coordinate {} is {}", ["x", "y", "z"][k], p[k]));
+        }
+        let v = ((p[k] - offset[k]) * inv[k]).round();
+        if v < i32::MIN as f64 || v > i32::MAX as f64 {
+            return Err(format!(
+                "coordinate {} = {} does not fit LAS with scale {} and offset {}",
+                ["x", "y", "z"][k],
+                p[k],
+                scale[k],
+                offset[k]
+            ));
+        }
+        out.extend_from_slice(&(v as i32).to_le_bytes());
+    }
+    let get = |v: &Option<Vec<u8>>| v.as_ref().map_or(0, |v| v[i]);
+    out.extend_from_slice(&c.intensity.as_ref().map_or(0, |v| v[i]).to_le_bytes());
+    let ret = c.return_number.as_ref().map_or(1, |v| v[i]);
+    let nret = c.number_of_returns.as_ref().map_or(1, |v| v[i]);
+    let flags = get(&c.flags);
+    let class = c.classification.as_ref().map_or(1, |v| v[i]);
+    let angle = c.scan_angle.as_ref().map_or(0.0, |v| v[i]);
+    let user = get(&c.user_data);
+    let psid = c.point_source_id.as_ref().map_or(0, |v| v[i]);
+    let gps = c.gps_time.as_ref().map_or(0.0, |v| v[i]);
+    if format >= 6 {
+        out.push((ret & 0x0f) | (nret & 0x0f) << 4);
+        out.push((flags & 0x0f) | ((flags >> 6) & 3) << 4 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7);
+        out.push(class);
+        out.push(user);
+        out.extend_from_slice(&((angle / 0.006).round().clamp(-30000.0, 30000.0) as i16).to_le_bytes());
+        out.extend_from_slice(&psid.to_le_bytes());
+        out.extend_from_slice(&gps.to_le_bytes());
+    } else {
+        out.push((ret & 0x07) | (nret & 0x07) << 3 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7);
+        out.push((class & 0x1f) | (flags & 0x07) << 5);
+        out.push(angle.round().clamp(-128.0, 127.0) as i8 as u8);
+        out.push(user);
+        out.extend_from_slice(&psid.to_le_bytes());
+        if !matches!(format, 0 | 2) {
+            out.extend_from_slice(&gps.to_le_bytes());
+        }
+    }
+    let rgb = c.rgb.as_ref().map_or([0; 3], |v| v[i]);
+    let wave = c.waveform.as_ref().map_or([0u8; 29], |v| v[i]);
+    match format {
+        2 | 3 | 7 => rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+        4 | 9 => out.extend_from_slice(&wave),
+        5 => {
+            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            out.extend_from_slice(&wave);
+        }
+        8 | 10 => {
+            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            out.extend_from_slice(&c.nir.as_ref().map_or(0, |v| v[i]).to_le_bytes());
+            if format == 10 {
+                out.extend_from_slice(&wave);
+            }
+        }
+        _ => {}
+    }
+    for col in &c.extra {
+        let v = (col.values[i] - col.offset.unwrap_or(0.0)) / col.scale.unwrap_or(1.0);
+        col.ty.write_le(v, out);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn epsg_of_wkt_is_the_outer_authority() {
+        let wkt = r#"PROJCS["RGF93 / Lambert-93",GEOGCS["RGF93",DATUM["x",SPHEROID["GRS 1980",6378137,298.257222101,AUTHORITY["EPSG","7019"]],AUTHORITY["EPSG","6171"]],AUTHORITY["EPSG","4171"]],UNIT["metre",1,AUTHORITY["EPSG","9001"]],AUTHORITY["EPSG","2154"]]"#;
+        assert_eq!(epsg_from_wkt(wkt), Some(2154));
+        assert_eq!(epsg_from_wkt(r#"PROJCRS["x",ID["EPSG",32631]]"#), Some(32631));
+        assert_eq!(epsg_from_wkt("LOCAL_CS[\"x\"]"), None);
+    }
+
+    #[test]
+    fn formats_are_chosen_from_columns() {
+        let mut c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0]]);
+        assert_eq!(choose_format(&c), 0);
+        c.gps_time = Some(vec![1.0]);
+        assert_eq!(choose_format(&c), 1);
+        c.rgb = Some(vec![[1, 2, 3]]);
+        assert_eq!(choose_format(&c), 3);
+        c.classification = Some(vec![40]);
+        assert_eq!(choose_format(&c), 7);
+        c.nir = Some(vec![9]);
+        assert_eq!(choose_format(&c), 8);
+    }
+
+    #[test]
+    fn transform_grows_scale_for_huge_extents() {
+        let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e8, 1.0, 1.0]]);
+        let (s, _) = choose_transform(&c, &c.bounds());
+        assert!(s[0] >= 0.01 && s[1] == 0.001);
+    }
+}

@@ -1,0 +1,272 @@
+//! Reading and writing point clouds: LAS/LAZ, PLY, delimited text.
+//!
+//! The input format is found from the file's first bytes, not its name: `LASF` is LAS (LAZ when
+//! the point format's compression bit is set), `ply` is PLY, anything that reads as text is
+//! delimited text. A name that promises one format over bytes of another is an error. The output
+//! format comes from the extension. Every writer is atomic (see [`atomic`]).
+
+pub mod atomic;
+pub mod error;
+pub mod las;
+pub mod ply;
+pub mod xyz;
+
+pub use atomic::{check_writable, write_atomic, AtomicFile};
+pub use error::{Error, Result};
+
+use crate::cloud::PointCloud;
+use std::io::Read;
+use std::path::Path;
+
+/// Progress of long work, reported by the library and drawn by the caller (the CLI draws a bar).
+pub trait Progress: Sync {
+    /// Starts a phase of `total` units (points or bytes).
+    fn start(&self, _total: u64, _what: &str) {}
+    fn inc(&self, _n: u64) {}
+    fn finish(&self) {}
+}
+
+/// Progress that goes nowhere.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoProgress;
+impl Progress for NoProgress {}
+
+/// A point cloud file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Las,
+    Laz,
+    Ply,
+    Text,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Las => "LAS",
+            Format::Laz => "LAZ",
+            Format::Ply => "PLY",
+            Format::Text => "text",
+        }
+    }
+
+    /// The format an output file name asks for.
+    pub fn from_extension(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        Some(match ext.as_str() {
+            "las" => Format::Las,
+            "laz" => Format::Laz,
+            "ply" => Format::Ply,
+            "xyz" | "txt" | "csv" | "pts" | "asc" => Format::Text,
+            _ => return None,
+        })
+    }
+}
+
+/// Finds the format of an existing file from its first bytes.
+pub fn detect(path: &Path) -> Result<Format> {
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    if f.metadata().map_err(|e| Error::io(path, e))?.is_dir() {
+        return Err(Error::format(path, "is a directory, expected a point cloud file"));
+    }
+    let mut head = [0u8; 512];
+    let mut n = 0;
+    while n < head.len() {
+        let k = f.read(&mut head[n..]).map_err(|e| Error::io(path, e))?;
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
+    let head = &head[..n];
+    if head.is_empty() {
+        return Err(Error::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let by_name = Format::from_extension(path);
+    let found = if head.starts_with(b"LASF") {
+        if head.len() > 104 && head[104] & 0xc0 != 0 {
+            Format::Laz
+        } else {
+            Format::Las
+        }
+    } else if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") {
+        Format::Ply
+    } else if looks_like_text(head) {
+        Format::Text
+    } else {
+        let shown: String = head.iter().take(8).map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" ");
+        return Err(Error::format(
+            path,
+            format!("unknown format: the file starts with bytes {shown}, not LAS/LAZ ('LASF'), PLY ('ply') or text"),
+        ));
+    };
+    match (by_name, found) {
+        (Some(Format::Las | Format::Laz), Format::Las | Format::Laz) => Ok(found),
+        (Some(Format::Las | Format::Laz), _) => Err(Error::format(
+            path,
+            "the name says LAS/LAZ but the file does not start with the signature 'LASF'",
+        )),
+        (Some(Format::Ply), f) if f != Format::Ply => Err(Error::format(
+            path,
+            "the name says PLY but the file does not start with 'ply'",
+        )),
+        _ => Ok(found),
+    }
+}
+
+fn looks_like_text(head: &[u8]) -> bool {
+    // UTF-8 may be cut mid-character at the end of the probe.
+    let s = match std::str::from_utf8(head) {
+        Ok(s) => s,
+        Err(e) if e.valid_up_to() + 4 >= head.len() => std::str::from_utf8(&head[..e.valid_up_to()]).unwrap(),
+        Err(_) => return false,
+    };
+    !s.chars().any(|c| c.is_control() && !c.is_whitespace())
+}
+
+/// Options for reading any point file.
+#[derive(Clone, Debug, Default)]
+pub struct ReadOptions {
+    pub text: xyz::TextOptions,
+}
+
+/// Reads a point cloud, whatever its format.
+pub fn read(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Result<PointCloud> {
+    let cloud = match detect(path)? {
+        Format::Las | Format::Laz => las::read(path, progress)?,
+        Format::Ply => ply::read(path, progress)?,
+        Format::Text => xyz::read(path, &opts.text, progress)?,
+    };
+    debug_assert!(cloud.check_lengths().is_ok());
+    tracing::debug!(path = %path.display(), points = cloud.len(), "read");
+    Ok(cloud)
+}
+
+/// Reads with default options and no progress.
+pub fn read_path(path: &Path) -> Result<PointCloud> {
+    read(path, &ReadOptions::default(), &NoProgress)
+}
+
+/// Options for writing any point file.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WriteOptions {
+    /// PLY: write ascii instead of binary little endian.
+    pub ply_ascii: bool,
+}
+
+/// Writes a point cloud in the format its extension names, atomically.
+pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dyn Progress) -> Result<()> {
+    let Some(format) = Format::from_extension(path) else {
+        return Err(Error::unsupported(
+            path,
+            "unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
+        ));
+    };
+    if let Some(i) = (0..cloud.len()).find(|&i| !(cloud.x[i].is_finite() && cloud.y[i].is_finite() && cloud.z[i].is_finite())) {
+        return Err(Error::point(path, i as u64, "cannot write a point with a non-finite coordinate"));
+    }
+    match format {
+        Format::Las | Format::Laz => {
+            let out = AtomicFile::create(path)?;
+            las::write(
+                cloud,
+                out.file()?,
+                path,
+                &las::LasWriteOptions {
+                    compress: format == Format::Laz,
+                },
+                progress,
+            )?;
+            out.commit()
+        }
+        Format::Ply => write_atomic(path, |w| {
+            ply::write(cloud, w, path, &ply::PlyWriteOptions { ascii: opts.ply_ascii }, progress)
+        }),
+        Format::Text => {
+            let csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+            write_atomic(path, |w| xyz::write(cloud, w, path, if csv { b',' } else { b' ' }, progress))
+        }
+    }
+}
+
+/// Writes with default options and no progress.
+pub fn write_path(cloud: &PointCloud, path: &Path) -> Result<()> {
+    write(cloud, path, &WriteOptions::default(), &NoProgress)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn tmp(name: &str, bytes: &[u8]) -> (tempfile::TempDir, std::path::PathBuf) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join(name);
+        std::fs::File::create(&p).unwrap().write_all(bytes).unwrap();
+        (d, p)
+    }
+
+    #[test]
+    fn detects_by_content_not_name() {
+        let (_d, p) = tmp("points.dat", b"ply\nformat ascii 1.0\n");
+        assert_eq!(detect(&p).unwrap(), Format::Ply);
+        let (_d, p) = tmp("points.bin", b"1 2 3\n");
+        assert_eq!(detect(&p).unwrap(), Format::Text);
+    }
+
+    #[test]
+    fn wrong_magic_is_refused() {
+        let (_d, p) = tmp("fake.las", b"PK\x03\x04 not a las file at all");
+        let e = detect(&p).unwrap_err().to_string();
+        assert!(e.contains("fake.las") && e.contains("LASF"), "{e}");
+        let (_d, p) = tmp("blob.xyz", &[0u8, 1, 2, 3, 255, 254]);
+        assert!(detect(&p).unwrap_err().to_string().contains("unknown format"));
+    }
+
+    #[test]
+    fn empty_file_is_named() {
+        let (_d, p) = tmp("empty.laz", b"");
+        let e = read_path(&p).unwrap_err().to_string();
+        assert!(e.contains("empty.laz") && e.contains("empty"), "{e}");
+    }
+
+    #[test]
+    fn las_round_trip_of_a_built_cloud() {
+        use crate::cloud::{Crs, ExtraColumn, ScalarType};
+        let d = tempfile::tempdir().unwrap();
+        let mut c = PointCloud::from_xyz(&[[500000.123, 4500000.456, 100.789], [500001.0, 4500002.0, 99.5]]);
+        c.classification = Some(vec![2, 5]);
+        c.intensity = Some(vec![100, 200]);
+        c.gps_time = Some(vec![1.5, 2.5]);
+        c.set_extra(ExtraColumn::new("tree_id", ScalarType::U32, vec![0.0, 17.0]));
+        c.crs = Some(Crs::from_epsg(32633));
+        for ext in ["las", "laz"] {
+            let p = d.path().join(format!("a.{ext}"));
+            write_path(&c, &p).unwrap();
+            let back = read_path(&p).unwrap();
+            assert_eq!(back.len(), 2);
+            for i in 0..2 {
+                assert!((back.x[i] - c.x[i]).abs() < 5e-4);
+                assert!((back.y[i] - c.y[i]).abs() < 5e-4);
+            }
+            assert_eq!(back.classification, c.classification);
+            assert_eq!(back.intensity, c.intensity);
+            assert_eq!(back.gps_time, c.gps_time);
+            assert_eq!(back.extra("tree_id").unwrap().values, vec![0.0, 17.0]);
+            assert_eq!(back.crs.unwrap().epsg, Some(32633));
+        }
+    }
+
+    #[test]
+    fn nan_is_not_written() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("x.laz");
+        let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [f64::NAN, 0.0, 0.0]]);
+        let e = write_path(&c, &p).unwrap_err().to_string();
+        assert!(e.contains("point 1"), "{e}");
+        assert!(!p.exists());
+    }
+}

@@ -1,0 +1,14 @@
+//! cambium: LiDAR point clouds of forests and orchards to tree inventories.
+//!
+//! The library speaks in verbs over strategies: each stage of the pipeline is a module with a
+//! verb (`classify_ground`, `fit_circle`, ...) that takes its input and a small strategy struct
+//! whose defaults cite their source. It does no terminal I/O; progress goes through
+//! [`io::Progress`].
+
+pub mod cloud;
+pub mod filter;
+pub mod index;
+pub mod info;
+pub mod io;
+
+pub use cloud::{Bounds, Crs, ExtraColumn, PointCloud, ScalarType};
