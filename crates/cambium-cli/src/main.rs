@@ -44,8 +44,11 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("CAMBIUM_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(format!("cambium={level},cambium_sim={level},cambium_cli={level}"))),
+            tracing_subscriber::EnvFilter::try_from_env("CAMBIUM_LOG").unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new(format!(
+                    "cambium={level},cambium_sim={level},cambium_cli={level}"
+                ))
+            }),
         )
         .with_target(false)
         .init();

@@ -15,9 +15,11 @@ impl Bar {
             bar: visible.then(|| {
                 let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
                 b.set_style(
-                    ProgressStyle::with_template("{msg:>10} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}")
-                        .unwrap()
-                        .progress_chars("=> "),
+                    ProgressStyle::with_template(
+                        "{msg:>10} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}",
+                    )
+                    .unwrap()
+                    .progress_chars("=> "),
                 );
                 b
             }),

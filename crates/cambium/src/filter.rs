@@ -17,7 +17,11 @@ impl CropBox {
     pub fn parse(s: &str) -> Result<CropBox, String> {
         let v: Vec<f64> = s
             .split(',')
-            .map(|t| t.trim().parse::<f64>().map_err(|_| format!("'{t}' is not a number")))
+            .map(|t| {
+                t.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("'{t}' is not a number"))
+            })
             .collect::<Result<_, _>>()?;
         let b = match v.len() {
             4 => CropBox {
@@ -54,15 +58,23 @@ impl CropCircle {
     pub fn parse(s: &str) -> Result<CropCircle, String> {
         let v: Vec<f64> = s
             .split(',')
-            .map(|t| t.trim().parse::<f64>().map_err(|_| format!("'{t}' is not a number")))
+            .map(|t| {
+                t.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("'{t}' is not a number"))
+            })
             .collect::<Result<_, _>>()?;
         if v.len() != 3 {
             return Err(format!("expected x,y,r, got {} values", v.len()));
         }
-        if !(v[2] >= 0.0) {
+        if v[2].is_nan() || v[2] < 0.0 {
             return Err("the radius must be ≥ 0".into());
         }
-        Ok(CropCircle { x: v[0], y: v[1], r: v[2] })
+        Ok(CropCircle {
+            x: v[0],
+            y: v[1],
+            r: v[2],
+        })
     }
 
     pub fn contains(&self, p: [f64; 3]) -> bool {
@@ -146,7 +158,12 @@ mod tests {
 
     #[test]
     fn voxel_keeps_one_real_point_per_cell() {
-        let c = PointCloud::from_xyz(&[[0.01, 0.01, 0.0], [0.05, 0.05, 0.0], [0.09, 0.09, 0.0], [0.5, 0.5, 0.5]]);
+        let c = PointCloud::from_xyz(&[
+            [0.01, 0.01, 0.0],
+            [0.05, 0.05, 0.0],
+            [0.09, 0.09, 0.0],
+            [0.5, 0.5, 0.5],
+        ]);
         let v = voxel_subsample(&c, 0.1);
         assert_eq!(v.len(), 2);
         assert_eq!(v.point(0), [0.05, 0.05, 0.0]);

@@ -20,7 +20,10 @@ pub struct BoundsInfo {
 
 impl From<Bounds> for BoundsInfo {
     fn from(b: Bounds) -> BoundsInfo {
-        BoundsInfo { min: b.min, max: b.max }
+        BoundsInfo {
+            min: b.min,
+            max: b.max,
+        }
     }
 }
 
@@ -130,7 +133,8 @@ impl Pass {
             }
         }
         for i in 0..c.len() {
-            self.cells.insert((c.x[i].floor() as i64, c.y[i].floor() as i64), ());
+            self.cells
+                .insert((c.x[i].floor() as i64, c.y[i].floor() as i64), ());
         }
         let b = c.bounds();
         self.bounds = Some(match self.bounds {
@@ -141,9 +145,16 @@ impl Pass {
 }
 
 /// Summarises a point file.
-pub fn info(path: &Path, header_only: bool, opts: &io::ReadOptions, progress: &dyn Progress) -> Result<FileInfo> {
+pub fn info(
+    path: &Path,
+    header_only: bool,
+    opts: &io::ReadOptions,
+    progress: &dyn Progress,
+) -> Result<FileInfo> {
     let format = io::detect(path)?;
-    let file_size_bytes = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    let file_size_bytes = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
     let mut out = FileInfo {
         path: path.display().to_string(),
         format,
@@ -202,7 +213,10 @@ pub fn info(path: &Path, header_only: bool, opts: &io::ReadOptions, progress: &d
                 progress.finish();
                 if let Some(b) = pass.bounds.filter(|b| !b.is_empty()) {
                     let tol = h.scale.iter().fold(0.0f64, |m, &s| m.max(s));
-                    let off = (0..3).any(|k| (b.min[k] - h.bounds.min[k]).abs() > tol || (b.max[k] - h.bounds.max[k]).abs() > tol);
+                    let off = (0..3).any(|k| {
+                        (b.min[k] - h.bounds.min[k]).abs() > tol
+                            || (b.max[k] - h.bounds.max[k]).abs() > tol
+                    });
                     if off {
                         out.warnings.push(format!(
                             "the header's bounds {:?}..{:?} differ from the points' {:?}..{:?}",
@@ -212,7 +226,8 @@ pub fn info(path: &Path, header_only: bool, opts: &io::ReadOptions, progress: &d
                 }
                 let by_ret: u64 = h.points_by_return.iter().sum();
                 if by_ret != 0 && pass.returns.iter().sum::<u64>() != by_ret {
-                    out.warnings.push("the header's points-by-return counts differ from the points".into());
+                    out.warnings
+                        .push("the header's points-by-return counts differ from the points".into());
                 }
             } else {
                 let empty = chunks_header_cloud(&h);
@@ -295,7 +310,11 @@ fn chunks_header_cloud(h: &las::LasHeader) -> PointCloud {
         c.waveform = Some(vec![]);
     }
     for d in &h.extra_bytes {
-        c.extra.push(crate::cloud::ExtraColumn::new(d.name.clone(), d.ty.unwrap_or(crate::cloud::ScalarType::U8), vec![]));
+        c.extra.push(crate::cloud::ExtraColumn::new(
+            d.name.clone(),
+            d.ty.unwrap_or(crate::cloud::ScalarType::U8),
+            vec![],
+        ));
     }
     c
 }

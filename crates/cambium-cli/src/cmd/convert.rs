@@ -37,7 +37,12 @@ pub struct Args {
 
 pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let (out, inputs) = a.files.split_last().expect("clap requires two files");
-    let crop_box = a.crop_box.as_deref().map(CropBox::parse).transpose().map_err(|e| anyhow::anyhow!("--crop-box: {e}"))?;
+    let crop_box = a
+        .crop_box
+        .as_deref()
+        .map(CropBox::parse)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--crop-box: {e}"))?;
     let crop_circle = a
         .crop_circle
         .as_deref()
@@ -50,7 +55,10 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         }
     }
     if cambium::io::Format::from_extension(out).is_none() {
-        bail!("{}: unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv", out.display());
+        bail!(
+            "{}: unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
+            out.display()
+        );
     }
     if inputs.iter().any(|i| i == out) {
         bail!("{}: the output is also an input", out.display());
@@ -96,7 +104,14 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(v) = a.voxel {
         cloud = filter::voxel_subsample(&cloud, v);
     }
-    cambium::io::write(&cloud, out, &cambium::io::WriteOptions { ply_ascii: a.ply_ascii }, &bar)?;
+    cambium::io::write(
+        &cloud,
+        out,
+        &cambium::io::WriteOptions {
+            ply_ascii: a.ply_ascii,
+        },
+        &bar,
+    )?;
     ctx.say(format!("wrote {} points to {}", cloud.len(), out.display()));
     Ok(())
 }

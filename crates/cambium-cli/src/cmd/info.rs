@@ -35,27 +35,65 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let mut s = String::new();
     let mut line = |k: &str, v: String| s.push_str(&format!("{k:<22}{v}\n"));
     line("file", info.path.clone());
-    line("format", format!("{}{}", info.format.name(), info.version.as_ref().map(|v| format!(" {v}")).unwrap_or_default()));
+    line(
+        "format",
+        format!(
+            "{}{}",
+            info.format.name(),
+            info.version
+                .as_ref()
+                .map(|v| format!(" {v}"))
+                .unwrap_or_default()
+        ),
+    );
     line("size", format!("{} bytes", info.file_size_bytes));
     if let Some(pf) = info.point_format {
-        line("point format", format!("{pf} ({} bytes a record)", info.point_record_length.unwrap_or(0)));
+        line(
+            "point format",
+            format!(
+                "{pf} ({} bytes a record)",
+                info.point_record_length.unwrap_or(0)
+            ),
+        );
     }
     line("points", info.point_count.to_string());
     if let Some(r) = &info.points_by_return {
-        let r: Vec<String> = r.iter().take_while(|_| true).map(|v| v.to_string()).collect();
+        let r: Vec<String> = r
+            .iter()
+            .take_while(|_| true)
+            .map(|v| v.to_string())
+            .collect();
         line("points by return", r.join(" "));
     }
     if let Some(b) = &info.bounds {
-        line("min x y z", format!("{:.3} {:.3} {:.3}", b.min[0], b.min[1], b.min[2]));
-        line("max x y z", format!("{:.3} {:.3} {:.3}", b.max[0], b.max[1], b.max[2]));
+        line(
+            "min x y z",
+            format!("{:.3} {:.3} {:.3}", b.min[0], b.min[1], b.min[2]),
+        );
+        line(
+            "max x y z",
+            format!("{:.3} {:.3} {:.3}", b.max[0], b.max[1], b.max[2]),
+        );
     }
     if let (Some(sc), Some(of)) = (info.scale, info.offset) {
         line("scale x y z", format!("{} {} {}", sc[0], sc[1], sc[2]));
         line("offset x y z", format!("{} {} {}", of[0], of[1], of[2]));
     }
-    line("crs", info.crs.as_ref().map(|c| c.name.clone()).unwrap_or_else(|| "none".into()));
+    line(
+        "crs",
+        info.crs
+            .as_ref()
+            .map(|c| c.name.clone())
+            .unwrap_or_else(|| "none".into()),
+    );
     if let Some(sw) = &info.generating_software {
-        line("software", format!("{sw} / {}", info.system_identifier.clone().unwrap_or_default()));
+        line(
+            "software",
+            format!(
+                "{sw} / {}",
+                info.system_identifier.clone().unwrap_or_default()
+            ),
+        );
     }
     line("attributes", info.attributes.join(" "));
     if let Some(cc) = &info.classification_counts {
@@ -66,7 +104,10 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         line("density (bbox)", format!("{d:.2} points/m²"));
     }
     if let (Some(d), Some(a)) = (info.density_covered_per_m2, info.covered_area_m2) {
-        line("density (covered)", format!("{d:.2} points/m² over {a:.0} m² of 1 m cells"));
+        line(
+            "density (covered)",
+            format!("{d:.2} points/m² over {a:.0} m² of 1 m cells"),
+        );
     }
     print!("{s}");
     let _ = ctx;

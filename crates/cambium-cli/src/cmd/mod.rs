@@ -40,7 +40,9 @@ impl InputArgs {
             Some("tab" | "\\t") => Some(b'\t'),
             Some("space" | " ") => Some(b' '),
             Some(s) if s.len() == 1 => Some(s.as_bytes()[0]),
-            Some(s) => anyhow::bail!("--delimiter: expected one character, 'tab' or 'space', got '{s}'"),
+            Some(s) => {
+                anyhow::bail!("--delimiter: expected one character, 'tab' or 'space', got '{s}'")
+            }
         };
         Ok(cambium::io::ReadOptions {
             text: cambium::io::xyz::TextOptions {

@@ -74,7 +74,10 @@ fn box_near_d2<const D: usize>(lo: &[f64; D], hi: &[f64; D], q: &[f64; D]) -> f6
 impl<const D: usize> KdTree<D> {
     /// Builds the tree. Panics if there are more than `u32::MAX` points.
     pub fn build(points: &[[f64; D]]) -> KdTree<D> {
-        assert!(points.len() < u32::MAX as usize, "kd-tree holds at most 2^32 - 1 points");
+        assert!(
+            points.len() < u32::MAX as usize,
+            "kd-tree holds at most 2^32 - 1 points"
+        );
         let mut items: Vec<([f64; D], u32)> = points
             .iter()
             .enumerate()
@@ -220,7 +223,11 @@ impl<const D: usize> KdTree<D> {
         let (a, b) = (n.left, n.right);
         let da = box_near_d2(&self.nodes[a as usize].lo, &self.nodes[a as usize].hi, q);
         let db = box_near_d2(&self.nodes[b as usize].lo, &self.nodes[b as usize].hi, q);
-        let ((first, df), (second, ds)) = if da <= db { ((a, da), (b, db)) } else { ((b, db), (a, da)) };
+        let ((first, df), (second, ds)) = if da <= db {
+            ((a, da), (b, db))
+        } else {
+            ((b, db), (a, da))
+        };
         if df <= best.worst() {
             self.knn_node(first, q, best);
         }
@@ -287,7 +294,10 @@ impl Best {
         self.items.truncate(self.k);
     }
     fn into_sorted(self) -> Vec<(usize, f64)> {
-        self.items.into_iter().map(|(d, i)| (i as usize, d.sqrt())).collect()
+        self.items
+            .into_iter()
+            .map(|(d, i)| (i as usize, d.sqrt()))
+            .collect()
     }
 }
 
@@ -303,7 +313,11 @@ fn bbox<const D: usize>(items: &[([f64; D], u32)]) -> ([f64; D], [f64; D]) {
     (lo, hi)
 }
 
-fn build_node<const D: usize>(items: &mut [([f64; D], u32)], start: usize, nodes: &mut Vec<Node<D>>) -> u32 {
+fn build_node<const D: usize>(
+    items: &mut [([f64; D], u32)],
+    start: usize,
+    nodes: &mut Vec<Node<D>>,
+) -> u32 {
     let (lo, hi) = bbox(items);
     let me = nodes.len() as u32;
     nodes.push(Node {
@@ -345,19 +359,33 @@ mod tests {
     fn random(n: usize, seed: u64) -> Vec<[f64; 3]> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         (0..n)
-            .map(|_| [rng.random::<f64>() * 10.0, rng.random::<f64>() * 10.0, rng.random::<f64>() * 3.0])
+            .map(|_| {
+                [
+                    rng.random::<f64>() * 10.0,
+                    rng.random::<f64>() * 10.0,
+                    rng.random::<f64>() * 3.0,
+                ]
+            })
             .collect()
     }
 
     fn brute_within(pts: &[[f64; 3]], q: &[f64; 3], r: f64) -> Vec<usize> {
-        (0..pts.len()).filter(|&i| d2(&pts[i], q) <= r * r).collect()
+        (0..pts.len())
+            .filter(|&i| d2(&pts[i], q) <= r * r)
+            .collect()
     }
 
     #[test]
     fn radius_search_and_count_match_brute_force() {
         let pts = random(5000, 1);
         let t = KdTree::build(&pts);
-        for (qi, r) in [(0usize, 0.3), (17, 1.0), (999, 2.5), (4000, 0.0), (123, 20.0)] {
+        for (qi, r) in [
+            (0usize, 0.3),
+            (17, 1.0),
+            (999, 2.5),
+            (4000, 0.0),
+            (123, 20.0),
+        ] {
             let q = pts[qi];
             let mut got = t.within(&q, r);
             got.sort();
@@ -377,9 +405,14 @@ mod tests {
         let t = KdTree::build(&pts);
         let q = [5.0, 5.0, 1.5];
         let got = t.knn(&q, 10);
-        let mut all: Vec<(usize, f64)> = (0..pts.len()).map(|i| (i, d2(&pts[i], &q).sqrt())).collect();
+        let mut all: Vec<(usize, f64)> = (0..pts.len())
+            .map(|i| (i, d2(&pts[i], &q).sqrt()))
+            .collect();
         all.sort_by(|a, b| a.1.total_cmp(&b.1));
-        assert_eq!(got.iter().map(|x| x.0).collect::<Vec<_>>(), all[..10].iter().map(|x| x.0).collect::<Vec<_>>());
+        assert_eq!(
+            got.iter().map(|x| x.0).collect::<Vec<_>>(),
+            all[..10].iter().map(|x| x.0).collect::<Vec<_>>()
+        );
         assert_eq!(t.nearest(&pts[42]).unwrap(), (42, 0.0));
         assert_eq!(t.knn(&q, 5000).len(), 3000);
     }
@@ -411,7 +444,9 @@ mod tests {
 
     #[test]
     fn two_dimensional() {
-        let pts: Vec<[f64; 2]> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
+        let pts: Vec<[f64; 2]> = (0..100)
+            .map(|i| [(i % 10) as f64, (i / 10) as f64])
+            .collect();
         let t = KdTree::build(&pts);
         assert_eq!(t.count_within(&[5.0, 5.0], 1.0), 5);
         assert_eq!(t.nearest(&[9.2, 9.1]).unwrap().0, 99);

@@ -55,7 +55,10 @@ impl VoxelIndex {
     /// Groups `points` into cubes of edge `size`, the grid anchored at `origin`. Points with a
     /// non-finite coordinate, or too far from the origin for 32-bit keys, are left out.
     pub fn build(points: &[[f64; 3]], size: f64, origin: [f64; 3]) -> VoxelIndex {
-        assert!(size > 0.0 && size.is_finite(), "voxel size must be positive");
+        assert!(
+            size > 0.0 && size.is_finite(),
+            "voxel size must be positive"
+        );
         let mut keyed: Vec<(VoxelKey, u32)> = points
             .iter()
             .enumerate()
@@ -73,7 +76,11 @@ impl VoxelIndex {
             order.push(*i);
         }
         starts.push(order.len() as u32);
-        let map = keys.iter().enumerate().map(|(c, k)| (*k, c as u32)).collect();
+        let map = keys
+            .iter()
+            .enumerate()
+            .map(|(c, k)| (*k, c as u32))
+            .collect();
         VoxelIndex {
             size,
             origin,
@@ -116,7 +123,10 @@ impl VoxelIndex {
 
     /// Occupied voxels with their point indices, in key order.
     pub fn iter(&self) -> impl Iterator<Item = (&VoxelKey, &[u32])> {
-        self.keys.iter().enumerate().map(move |(c, k)| (k, self.cell(c)))
+        self.keys
+            .iter()
+            .enumerate()
+            .map(move |(c, k)| (k, self.cell(c)))
     }
 
     pub fn contains(&self, k: &VoxelKey) -> bool {
@@ -147,7 +157,13 @@ mod tests {
 
     #[test]
     fn groups_points_by_cell() {
-        let pts = [[0.05, 0.05, 0.05], [0.09, 0.01, 0.0], [0.15, 0.0, 0.0], [-0.01, 0.0, 0.0], [f64::NAN, 0.0, 0.0]];
+        let pts = [
+            [0.05, 0.05, 0.05],
+            [0.09, 0.01, 0.0],
+            [0.15, 0.0, 0.0],
+            [-0.01, 0.0, 0.0],
+            [f64::NAN, 0.0, 0.0],
+        ];
         let v = VoxelIndex::build(&pts, 0.1, [0.0; 3]);
         assert_eq!(v.len(), 3);
         let mut a = v.points_in(&[0, 0, 0]).to_vec();

@@ -17,7 +17,10 @@ impl AtomicFile {
     pub fn create(target: &Path) -> Result<AtomicFile> {
         let dir = parent_dir(target);
         if target.is_dir() {
-            return Err(Error::format(target, "is a directory, expected a file name"));
+            return Err(Error::format(
+                target,
+                "is a directory, expected a file name",
+            ));
         }
         let tmp = tempfile::Builder::new()
             .prefix(".cambium-")
@@ -79,7 +82,10 @@ fn annotate(e: std::io::Error, dir: &Path) -> std::io::Error {
     let what = match e.kind() {
         std::io::ErrorKind::NotFound => format!("folder {} does not exist", dir.display()),
         std::io::ErrorKind::PermissionDenied => {
-            format!("cannot write in folder {} (permission denied)", dir.display())
+            format!(
+                "cannot write in folder {} (permission denied)",
+                dir.display()
+            )
         }
         _ => format!("cannot create a file in {}: {e}", dir.display()),
     };
@@ -109,7 +115,10 @@ mod tests {
     fn successful_write_lands() {
         let dir = tempfile::tempdir().unwrap();
         let target = dir.path().join("out.txt");
-        write_atomic(&target, |w| w.write_all(b"whole").map_err(|e| Error::io(&target, e))).unwrap();
+        write_atomic(&target, |w| {
+            w.write_all(b"whole").map_err(|e| Error::io(&target, e))
+        })
+        .unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"whole");
     }
 

@@ -94,7 +94,8 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
     }
     let mut head = vec![0u8; 375.min(size as usize)];
     file.read_exact(&mut head).map_err(|e| Error::io(path, e))?;
-    file.seek(SeekFrom::Start(0)).map_err(|e| Error::io(path, e))?;
+    file.seek(SeekFrom::Start(0))
+        .map_err(|e| Error::io(path, e))?;
     if &head[..4.min(head.len())] != b"LASF" {
         return Err(Error::format(
             path,
@@ -135,7 +136,10 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
         legacy_count
     };
     let Some(base) = base_record_len(format) else {
-        return Err(Error::unsupported(path, format!("point format {format} (LAS has 0 to 10)")));
+        return Err(Error::unsupported(
+            path,
+            format!("point format {format} (LAS has 0 to 10)"),
+        ));
     };
     if record_len < base as u64 {
         return Err(Error::format(
@@ -144,7 +148,10 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
         ));
     }
     if header_size < 227 || header_size > size {
-        return Err(Error::format(path, format!("header size {header_size} is impossible for a {size}-byte file")));
+        return Err(Error::format(
+            path,
+            format!("header size {header_size} is impossible for a {size}-byte file"),
+        ));
     }
     if offset_to_points > size {
         return Err(Error::format(
@@ -201,7 +208,11 @@ fn is_laz_vlr(v: &las::Vlr) -> bool {
 }
 
 fn decode_crs(header: &las::Header) -> Option<Crs> {
-    let crs_vlrs: Vec<RawVlr> = header.all_vlrs().filter(|v| v.is_crs()).map(raw_vlr).collect();
+    let crs_vlrs: Vec<RawVlr> = header
+        .all_vlrs()
+        .filter(|v| v.is_crs())
+        .map(raw_vlr)
+        .collect();
     if crs_vlrs.is_empty() {
         return None;
     }
@@ -234,6 +245,11 @@ fn decode_crs(header: &las::Header) -> Option<Crs> {
                 .map(u32::from);
         }
     }
+    // An empty WKT record (some writers leave one) says nothing.
+    let has_geokeys = crs.las_vlrs.iter().any(|v| v.record_id == 34735);
+    if crs.epsg.is_none() && crs.wkt.is_none() && !has_geokeys {
+        return None;
+    }
     Some(crs)
 }
 
@@ -257,7 +273,10 @@ pub fn epsg_from_wkt(wkt: &str) -> Option<u32> {
                         let end = inner.find(']').unwrap_or(inner.len());
                         let parts: Vec<&str> = inner[..end].split(',').collect();
                         if parts.len() >= 2
-                            && parts[0].trim().trim_matches('"').eq_ignore_ascii_case("EPSG")
+                            && parts[0]
+                                .trim()
+                                .trim_matches('"')
+                                .eq_ignore_ascii_case("EPSG")
                         {
                             found = parts[1].trim().trim_matches('"').parse().ok();
                         }
@@ -277,7 +296,10 @@ fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<Ext
     if vlr.data.len() % 192 != 0 {
         return Err(Error::format(
             path,
-            format!("extra-bytes VLR has {} bytes, not a multiple of 192", vlr.data.len()),
+            format!(
+                "extra-bytes VLR has {} bytes, not a multiple of 192",
+                vlr.data.len()
+            ),
         ));
     }
     let mut out = Vec::new();
@@ -308,7 +330,10 @@ fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<Ext
             continue;
         }
         if data_type > 30 {
-            return Err(Error::unsupported(path, format!("extra-bytes data type {data_type} of '{name}'")));
+            return Err(Error::unsupported(
+                path,
+                format!("extra-bytes data type {data_type} of '{name}'"),
+            ));
         }
         let base = ScalarType::from_las_code((data_type - 1) % 10 + 1).unwrap();
         let count = (data_type as usize - 1) / 10 + 1;
@@ -333,7 +358,9 @@ fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<Ext
 /// Reads the header of a LAS/LAZ file (and checks it against the file's size).
 pub fn read_header(path: &Path) -> Result<LasHeader> {
     let reader = open_las(path)?;
-    let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    let file_size = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
     header_of(&reader, path, file_size)
 }
 
@@ -385,7 +412,9 @@ pub struct LasChunks {
 impl LasChunks {
     pub fn open(path: &Path) -> Result<LasChunks> {
         let reader = open_las(path)?;
-        let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+        let file_size = std::fs::metadata(path)
+            .map_err(|e| Error::io(path, e))?
+            .len();
         let header = header_of(&reader, path, file_size)?;
         let h = reader.header();
         let layout = LasLayout {
@@ -423,9 +452,11 @@ impl LasChunks {
             return Ok(None);
         }
         let reader = &mut self.reader;
-        let buf = self
-            .buf
-            .get_or_insert_with(|| las::PointDataBuilder::new().for_header(reader.header()).build());
+        let buf = self.buf.get_or_insert_with(|| {
+            las::PointDataBuilder::new()
+                .for_header(reader.header())
+                .build()
+        });
         let got = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| reader.fill_points(want, buf)))
             .map_err(|_| Error::point(&self.path, self.read, "the LAS/LAZ decoder failed (corrupt data?)"))?
             .map_err(|e| {
@@ -491,7 +522,12 @@ fn empty_cloud(h: &LasHeader, layout: &LasLayout) -> PointCloud {
 }
 
 /// Decodes raw point records (LAS 1.4 R15 tables 7–16) into columns.
-fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLayout) -> PointCloud {
+fn decode_records(
+    bytes: &[u8],
+    record_len: usize,
+    h: &LasHeader,
+    layout: &LasLayout,
+) -> PointCloud {
     let n = bytes.len() / record_len;
     let f = h.point_format;
     let extended = f >= 6;
@@ -546,7 +582,8 @@ fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLa
             nret.push(r[14] >> 4);
             let b = r[15];
             // synthetic, key, withheld, overlap (bits 0-3), channel (4-5), dir (6), edge (7)
-            flags.push((b & 0x0f) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5 | ((b >> 4) & 3) << 6);
+            flags
+                .push((b & 0x0f) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5 | ((b >> 4) & 3) << 6);
             class.push(r[16]);
             user.push(r[17]);
             angle.push(i16::from_le_bytes([r[18], r[19]]) as f32 * 0.006);
@@ -625,7 +662,10 @@ fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLa
                     extras.push(ExtraColumn::new(
                         format!("{}[{k}]", d.name),
                         ScalarType::U8,
-                        bytes.chunks_exact(record_len).map(|r| r[at + k] as f64).collect(),
+                        bytes
+                            .chunks_exact(record_len)
+                            .map(|r| r[at + k] as f64)
+                            .collect(),
                     ));
                 }
             }
@@ -636,7 +676,10 @@ fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLa
         extras.push(ExtraColumn::new(
             format!("extra_byte_{}", k - base),
             ScalarType::U8,
-            bytes.chunks_exact(record_len).map(|r| r[k] as f64).collect(),
+            bytes
+                .chunks_exact(record_len)
+                .map(|r| r[k] as f64)
+                .collect(),
         ));
     }
     c.extra = extras;
@@ -654,10 +697,19 @@ pub struct LasWriteOptions {
 /// The point format a cloud needs: the source's when it still holds everything, else the
 /// smallest format that carries every column present.
 fn choose_format(c: &PointCloud) -> u8 {
-    let needs_extended = c.classification.as_ref().is_some_and(|v| v.iter().any(|&x| x > 31))
-        || c.return_number.as_ref().is_some_and(|v| v.iter().any(|&x| x > 7))
-        || c.number_of_returns.as_ref().is_some_and(|v| v.iter().any(|&x| x > 7))
-        || c.flags.as_ref().is_some_and(|v| v.iter().any(|&x| x & 0xc8 != 0));
+    let needs_extended = c
+        .classification
+        .as_ref()
+        .is_some_and(|v| v.iter().any(|&x| x > 31))
+        || c.return_number
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|&x| x > 7))
+        || c.number_of_returns
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|&x| x > 7))
+        || c.flags
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|&x| x & 0xc8 != 0));
     let src = c.las.as_ref().map(|l| l.point_format);
     let extended = needs_extended || src.is_some_and(|f| f >= 6);
     let gps = c.gps_time.is_some() || src.is_some_and(|f| !matches!(f, 0 | 2));
@@ -745,7 +797,12 @@ fn geokeys_vlr(epsg: u32, vertical: Option<u32>) -> las::Vlr {
     let mut keys: Vec<[u16; 4]> = vec![
         [1024, 0, 1, if geographic { 2 } else { 1 }], // GTModelTypeGeoKey
         [1025, 0, 1, 1],                              // GTRasterTypeGeoKey: PixelIsArea
-        [if geographic { 2048 } else { 3072 }, 0, 1, epsg.min(65535) as u16],
+        [
+            if geographic { 2048 } else { 3072 },
+            0,
+            1,
+            epsg.min(65535) as u16,
+        ],
     ];
     if let Some(v) = vertical {
         keys.push([4096, 0, 1, v.min(65535) as u16]);
@@ -777,7 +834,13 @@ fn to_las_vlr(v: &RawVlr) -> las::Vlr {
 }
 
 /// Writes a cloud as LAS or LAZ into `file` (which the caller commits).
-pub fn write(cloud: &PointCloud, file: File, path: &Path, opts: &LasWriteOptions, progress: &dyn Progress) -> Result<()> {
+pub fn write(
+    cloud: &PointCloud,
+    file: File,
+    path: &Path,
+    opts: &LasWriteOptions,
+    progress: &dyn Progress,
+) -> Result<()> {
     let err = |e: las::Error| Error::format(path, format!("LAS writer: {e}"));
     let bounds = cloud.bounds();
     let format = choose_format(cloud);
@@ -791,6 +854,14 @@ pub fn write(cloud: &PointCloud, file: File, path: &Path, opts: &LasWriteOptions
     if version.1 < min_minor {
         version.1 = min_minor;
     }
+    // Before 1.4 the header counts only returns 1–5.
+    if cloud
+        .return_number
+        .as_ref()
+        .is_some_and(|v| v.iter().any(|&r| r > 5))
+    {
+        version.1 = 4;
+    }
     let mut has_wkt = false;
     let mut b = las::Builder::from((version.0, version.1));
     let mut pf = las::point::Format::new(format).map_err(err)?;
@@ -799,9 +870,18 @@ pub fn write(cloud: &PointCloud, file: File, path: &Path, opts: &LasWriteOptions
     pf.is_compressed = opts.compress;
     b.point_format = pf;
     b.transforms = las::Vector {
-        x: las::Transform { scale: scale[0], offset: offset[0] },
-        y: las::Transform { scale: scale[1], offset: offset[1] },
-        z: las::Transform { scale: scale[2], offset: offset[2] },
+        x: las::Transform {
+            scale: scale[0],
+            offset: offset[0],
+        },
+        y: las::Transform {
+            scale: scale[1],
+            offset: offset[1],
+        },
+        z: las::Transform {
+            scale: scale[2],
+            offset: offset[2],
+        },
     };
     b.generating_software = format!("cambium {}", env!("CARGO_PKG_VERSION"));
     if let Some(l) = &cloud.las {
@@ -843,28 +923,39 @@ pub fn write(cloud: &PointCloud, file: File, path: &Path, opts: &LasWriteOptions
         b.vlrs.push(extra_bytes_vlr(&cloud.extra));
     }
     let header = b.into_header().map_err(err)?;
-    let mut writer = las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
+    let mut writer =
+        las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
     let record_len = base_record_len(format).unwrap() as usize + extra_len;
     let n = cloud.len();
     progress.start(n as u64, "writing");
     let inv = [1.0 / scale[0], 1.0 / scale[1], 1.0 / scale[2]];
-    let mut start = 0usize;
-    while start < n {
-        let end = (start + CHUNK_POINTS as usize).min(n);
-        let mut bytes = Vec::with_capacity((end - start) * record_len);
-        for i in start..end {
-            encode_record(cloud, i, format, &scale, &offset, &inv, &mut bytes).map_err(|m| Error::point(path, i as u64, m))?;
+    let mut body = || -> Result<()> {
+        let mut start = 0usize;
+        while start < n {
+            let end = (start + CHUNK_POINTS as usize).min(n);
+            let mut bytes = Vec::with_capacity((end - start) * record_len);
+            for i in start..end {
+                encode_record(cloud, i, format, &scale, &offset, &inv, &mut bytes)
+                    .map_err(|m| Error::point(path, i as u64, m))?;
+            }
+            debug_assert_eq!(bytes.len(), (end - start) * record_len);
+            let pd = las::PointDataBuilder::new()
+                .for_header(writer.header())
+                .build_from_bytes(bytes)
+                .map_err(err)?;
+            writer.write_points(&pd).map_err(err)?;
+            progress.inc((end - start) as u64);
+            start = end;
         }
-        debug_assert_eq!(bytes.len(), (end - start) * record_len);
-        let pd = las::PointDataBuilder::new()
-            .for_header(writer.header())
-            .build_from_bytes(bytes)
-            .map_err(err)?;
-        writer.write_points(&pd).map_err(err)?;
-        progress.inc((end - start) as u64);
-        start = end;
+        writer.close().map_err(err)
+    };
+    let result = body();
+    if result.is_err() {
+        // las::Writer closes itself on drop and panics if that fails: the output is discarded
+        // anyway (the temporary file is removed), so skip its destructor.
+        std::mem::forget(writer);
     }
-    writer.close().map_err(err)?;
+    result?;
     progress.finish();
     Ok(())
 }
@@ -907,14 +998,23 @@ fn encode_record(
     let gps = c.gps_time.as_ref().map_or(0.0, |v| v[i]);
     if format >= 6 {
         out.push((ret & 0x0f) | (nret & 0x0f) << 4);
-        out.push((flags & 0x0f) | ((flags >> 6) & 3) << 4 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7);
+        out.push(
+            (flags & 0x0f)
+                | ((flags >> 6) & 3) << 4
+                | ((flags >> 4) & 1) << 6
+                | ((flags >> 5) & 1) << 7,
+        );
         out.push(class);
         out.push(user);
-        out.extend_from_slice(&((angle / 0.006).round().clamp(-30000.0, 30000.0) as i16).to_le_bytes());
+        out.extend_from_slice(
+            &((angle / 0.006).round().clamp(-30000.0, 30000.0) as i16).to_le_bytes(),
+        );
         out.extend_from_slice(&psid.to_le_bytes());
         out.extend_from_slice(&gps.to_le_bytes());
     } else {
-        out.push((ret & 0x07) | (nret & 0x07) << 3 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7);
+        out.push(
+            (ret & 0x07) | (nret & 0x07) << 3 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7,
+        );
         out.push((class & 0x1f) | (flags & 0x07) << 5);
         out.push(angle.round().clamp(-128.0, 127.0) as i8 as u8);
         out.push(user);
@@ -926,14 +1026,18 @@ fn encode_record(
     let rgb = c.rgb.as_ref().map_or([0; 3], |v| v[i]);
     let wave = c.waveform.as_ref().map_or([0u8; 29], |v| v[i]);
     match format {
-        2 | 3 | 7 => rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+        2 | 3 | 7 => rgb
+            .iter()
+            .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         4 | 9 => out.extend_from_slice(&wave),
         5 => {
-            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            rgb.iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
             out.extend_from_slice(&wave);
         }
         8 | 10 => {
-            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            rgb.iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
             out.extend_from_slice(&c.nir.as_ref().map_or(0, |v| v[i]).to_le_bytes());
             if format == 10 {
                 out.extend_from_slice(&wave);
@@ -956,7 +1060,10 @@ mod tests {
     fn epsg_of_wkt_is_the_outer_authority() {
         let wkt = r#"PROJCS["RGF93 / Lambert-93",GEOGCS["RGF93",DATUM["x",SPHEROID["GRS 1980",6378137,298.257222101,AUTHORITY["EPSG","7019"]],AUTHORITY["EPSG","6171"]],AUTHORITY["EPSG","4171"]],UNIT["metre",1,AUTHORITY["EPSG","9001"]],AUTHORITY["EPSG","2154"]]"#;
         assert_eq!(epsg_from_wkt(wkt), Some(2154));
-        assert_eq!(epsg_from_wkt(r#"PROJCRS["x",ID["EPSG",32631]]"#), Some(32631));
+        assert_eq!(
+            epsg_from_wkt(r#"PROJCRS["x",ID["EPSG",32631]]"#),
+            Some(32631)
+        );
         assert_eq!(epsg_from_wkt("LOCAL_CS[\"x\"]"), None);
     }
 

@@ -9,7 +9,7 @@
 
 use super::error::{Error, Result};
 use super::Progress;
-use crate::cloud::{Crs, ExtraColumn, PointCloud, ScalarType};
+use crate::cloud::{Crs, ExtraColumn, LasLayout, PointCloud, ScalarType};
 use std::io::Write;
 use std::path::Path;
 
@@ -43,7 +43,13 @@ fn ply_type(path: &Path, line: u64, s: &str) -> Result<ScalarType> {
         "uint" | "uint32" => ScalarType::U32,
         "float" | "float32" => ScalarType::F32,
         "double" | "float64" => ScalarType::F64,
-        _ => return Err(Error::line(path, line, format!("unknown PLY property type '{s}'"))),
+        _ => {
+            return Err(Error::line(
+                path,
+                line,
+                format!("unknown PLY property type '{s}'"),
+            ))
+        }
     })
 }
 
@@ -65,6 +71,7 @@ struct Header {
     encoding: Encoding,
     elements: Vec<Element>,
     crs: Option<Crs>,
+    las_layout: Option<LasLayout>,
     body_start: usize,
 }
 
@@ -74,12 +81,18 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
     let mut encoding = None;
     let mut elements: Vec<Element> = Vec::new();
     let mut crs = None;
+    let mut las_layout = None;
     loop {
         let Some(nl) = data[pos..].iter().position(|&b| b == b'\n') else {
-            return Err(Error::format(path, "truncated PLY header: no 'end_header' line"));
+            return Err(Error::format(
+                path,
+                "truncated PLY header: no 'end_header' line",
+            ));
         };
         line_no += 1;
-        let line = String::from_utf8_lossy(&data[pos..pos + nl]).trim().to_string();
+        let line = String::from_utf8_lossy(&data[pos..pos + nl])
+            .trim()
+            .to_string();
         pos += nl + 1;
         if line_no > 100_000 {
             return Err(Error::format(path, "PLY header longer than 100000 lines"));
@@ -88,20 +101,31 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
         let key = w.next().unwrap_or("");
         match key {
             "ply" if line_no == 1 => {}
-            _ if line_no == 1 => return Err(Error::format(path, "not a PLY file: the first line is not 'ply'")),
+            _ if line_no == 1 => {
+                return Err(Error::format(
+                    path,
+                    "not a PLY file: the first line is not 'ply'",
+                ))
+            }
             "format" => {
                 encoding = Some(match w.next() {
                     Some("ascii") => Encoding::Ascii,
                     Some("binary_little_endian") => Encoding::Little,
                     Some("binary_big_endian") => Encoding::Big,
                     other => {
-                        return Err(Error::line(path, line_no, format!("unknown PLY format {other:?}")));
+                        return Err(Error::line(
+                            path,
+                            line_no,
+                            format!("unknown PLY format {other:?}"),
+                        ));
                     }
                 })
             }
             "comment" | "obj_info" => {
                 let rest: Vec<&str> = w.collect();
-                if rest.first() == Some(&"crs") {
+                if rest.first() == Some(&"cambium_las") {
+                    las_layout = parse_las_comment(&rest[1..]);
+                } else if rest.first() == Some(&"crs") {
                     if let Some(code) = rest.get(1).and_then(|s| s.strip_prefix("EPSG:")) {
                         crs = code.parse().ok().map(Crs::from_epsg);
                     }
@@ -127,7 +151,11 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
             "property" => {
                 let Some(el) = elements.last_mut() else {
-                    return Err(Error::line(path, line_no, "'property' before any 'element'"));
+                    return Err(Error::line(
+                        path,
+                        line_no,
+                        "'property' before any 'element'",
+                    ));
                 };
                 let t = w.next().unwrap_or("");
                 if t == "list" {
@@ -145,15 +173,44 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
             "end_header" => break,
             "" => {}
-            other => return Err(Error::line(path, line_no, format!("unknown PLY header keyword '{other}'"))),
+            other => {
+                return Err(Error::line(
+                    path,
+                    line_no,
+                    format!("unknown PLY header keyword '{other}'"),
+                ))
+            }
         }
     }
-    let encoding = encoding.ok_or_else(|| Error::format(path, "PLY header has no 'format' line"))?;
+    let encoding =
+        encoding.ok_or_else(|| Error::format(path, "PLY header has no 'format' line"))?;
     Ok(Header {
         encoding,
         elements,
         crs,
+        las_layout,
         body_start: pos,
+    })
+}
+
+fn parse_las_comment(v: &[&str]) -> Option<LasLayout> {
+    if v.len() != 8 {
+        return None;
+    }
+    let (maj, min) = v[0].split_once('.')?;
+    let nums: Vec<f64> = v[2..]
+        .iter()
+        .map(|s| s.parse().ok())
+        .collect::<Option<_>>()?;
+    Some(LasLayout {
+        version: (maj.parse().ok()?, min.parse().ok()?),
+        point_format: v[1].parse().ok()?,
+        scale: [nums[0], nums[1], nums[2]],
+        offset: [nums[3], nums[4], nums[5]],
+        other_vlrs: Vec::new(),
+        system_identifier: String::new(),
+        file_source_id: 0,
+        gps_time_standard: true,
     })
 }
 
@@ -265,7 +322,9 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 names.push(name.clone());
                 types.push(*ty);
             }
-            Prop::List { .. } => return Err(Error::unsupported(path, "list properties on vertices")),
+            Prop::List { .. } => {
+                return Err(Error::unsupported(path, "list properties on vertices"))
+            }
         }
     }
     let n = el.count;
@@ -293,7 +352,9 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
         let t = match standard_target(name) {
             Some(s) if seen.insert(s) => target_of(s),
             _ => {
-                cloud.extra.push(ExtraColumn::new(name.clone(), *ty, Vec::with_capacity(n)));
+                cloud
+                    .extra
+                    .push(ExtraColumn::new(name.clone(), *ty, Vec::with_capacity(n)));
                 Target::Extra(cloud.extra.len() - 1)
             }
         };
@@ -301,7 +362,10 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
     }
     for axis in [Target::X, Target::Y, Target::Z] {
         if !targets.contains(&axis) {
-            return Err(Error::format(path, format!("PLY vertex element has no '{:?}' property", axis).to_lowercase()));
+            return Err(Error::format(
+                path,
+                format!("PLY vertex element has no '{:?}' property", axis).to_lowercase(),
+            ));
         }
     }
     let has = |t: Target| targets.contains(&t);
@@ -353,19 +417,32 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                         break l;
                     }
                 };
-                let text = std::str::from_utf8(raw).map_err(|_| Error::line(path, line, "not UTF-8 text"))?;
+                let text = std::str::from_utf8(raw)
+                    .map_err(|_| Error::line(path, line, "not UTF-8 text"))?;
                 let mut k = 0;
                 for tok in text.split_ascii_whitespace() {
                     if k == values.len() {
-                        return Err(Error::line(path, line, format!("more than the {} values a vertex has", values.len())));
+                        return Err(Error::line(
+                            path,
+                            line,
+                            format!("more than the {} values a vertex has", values.len()),
+                        ));
                     }
-                    values[k] = tok
-                        .parse::<f64>()
-                        .map_err(|_| Error::line(path, line, format!("'{tok}' is not a number (property '{}')", names[k])))?;
+                    values[k] = tok.parse::<f64>().map_err(|_| {
+                        Error::line(
+                            path,
+                            line,
+                            format!("'{tok}' is not a number (property '{}')", names[k]),
+                        )
+                    })?;
                     k += 1;
                 }
                 if k < values.len() {
-                    return Err(Error::line(path, line, format!("{k} values, a vertex has {}", values.len())));
+                    return Err(Error::line(
+                        path,
+                        line,
+                        format!("{k} values, a vertex has {}", values.len()),
+                    ));
                 }
             }
             None => {
@@ -411,8 +488,16 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
         let last = cloud.len() - 1;
         let p = [cloud.x[last], cloud.y[last], cloud.z[last]];
         if let Some(k) = p.iter().position(|v| !v.is_finite()) {
-            let what = if h.encoding == Encoding::Ascii { "line" } else { "vertex" };
-            let rec = if h.encoding == Encoding::Ascii { line } else { i as u64 };
+            let what = if h.encoding == Encoding::Ascii {
+                "line"
+            } else {
+                "vertex"
+            };
+            let rec = if h.encoding == Encoding::Ascii {
+                line
+            } else {
+                i as u64
+            };
             return Err(Error::Record {
                 path: path.to_path_buf(),
                 what,
@@ -426,21 +511,35 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
     }
     progress.finish();
     cloud.crs = h.crs;
+    cloud.las = h.las_layout;
     Ok(cloud)
 }
 
 impl Header {
     /// The line number of the header's last line (for messages about ascii bodies).
     fn body_start_line(&self, data: &[u8]) -> u64 {
-        data[..self.body_start].iter().filter(|&&b| b == b'\n').count() as u64
+        data[..self.body_start]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count() as u64
     }
 }
 
-fn skip_element(path: &Path, data: &[u8], pos: &mut usize, line: &mut u64, el: &Element, enc: Encoding) -> Result<()> {
+fn skip_element(
+    path: &Path,
+    data: &[u8],
+    pos: &mut usize,
+    line: &mut u64,
+    el: &Element,
+    enc: Encoding,
+) -> Result<()> {
     if enc == Encoding::Ascii {
         for _ in 0..el.count {
             let Some(nl) = data[*pos..].iter().position(|&b| b == b'\n') else {
-                return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
+                return Err(Error::format(
+                    path,
+                    format!("truncated in element '{}'", el.name),
+                ));
             };
             *pos += nl + 1;
             *line += 1;
@@ -453,7 +552,10 @@ fn skip_element(path: &Path, data: &[u8], pos: &mut usize, line: &mut u64, el: &
                 Prop::Scalar { ty, .. } => ty.size(),
                 Prop::List { count, item } => {
                     if *pos + count.size() > data.len() {
-                        return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
+                        return Err(Error::format(
+                            path,
+                            format!("truncated in element '{}'", el.name),
+                        ));
                     }
                     let c = read_value(&data[*pos..], *count, enc) as usize;
                     count.size() + c * item.size()
@@ -461,7 +563,10 @@ fn skip_element(path: &Path, data: &[u8], pos: &mut usize, line: &mut u64, el: &
             };
             *pos += size;
             if *pos > data.len() {
-                return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
+                return Err(Error::format(
+                    path,
+                    format!("truncated in element '{}'", el.name),
+                ));
             }
         }
     }
@@ -475,7 +580,13 @@ pub struct PlyWriteOptions {
 }
 
 /// Writes the cloud's vertices (binary little endian unless `ascii`).
-pub fn write(cloud: &PointCloud, w: &mut dyn Write, path: &Path, opts: &PlyWriteOptions, progress: &dyn Progress) -> Result<()> {
+pub fn write(
+    cloud: &PointCloud,
+    w: &mut dyn Write,
+    path: &Path,
+    opts: &PlyWriteOptions,
+    progress: &dyn Progress,
+) -> Result<()> {
     let ioe = |e: std::io::Error| Error::io(path, e);
     let mut props: Vec<(String, ScalarType)> = vec![
         ("x".into(), ScalarType::F64),
@@ -487,15 +598,55 @@ pub fn write(cloud: &PointCloud, w: &mut dyn Write, path: &Path, opts: &PlyWrite
             props.push((name.into(), ty));
         }
     };
-    opt("intensity", cloud.intensity.is_some(), ScalarType::U16, &mut props);
-    opt("return_number", cloud.return_number.is_some(), ScalarType::U8, &mut props);
-    opt("number_of_returns", cloud.number_of_returns.is_some(), ScalarType::U8, &mut props);
-    opt("classification", cloud.classification.is_some(), ScalarType::U8, &mut props);
+    opt(
+        "intensity",
+        cloud.intensity.is_some(),
+        ScalarType::U16,
+        &mut props,
+    );
+    opt(
+        "return_number",
+        cloud.return_number.is_some(),
+        ScalarType::U8,
+        &mut props,
+    );
+    opt(
+        "number_of_returns",
+        cloud.number_of_returns.is_some(),
+        ScalarType::U8,
+        &mut props,
+    );
+    opt(
+        "classification",
+        cloud.classification.is_some(),
+        ScalarType::U8,
+        &mut props,
+    );
     opt("flags", cloud.flags.is_some(), ScalarType::U8, &mut props);
-    opt("scan_angle", cloud.scan_angle.is_some(), ScalarType::F32, &mut props);
-    opt("user_data", cloud.user_data.is_some(), ScalarType::U8, &mut props);
-    opt("point_source_id", cloud.point_source_id.is_some(), ScalarType::U16, &mut props);
-    opt("gps_time", cloud.gps_time.is_some(), ScalarType::F64, &mut props);
+    opt(
+        "scan_angle",
+        cloud.scan_angle.is_some(),
+        ScalarType::F32,
+        &mut props,
+    );
+    opt(
+        "user_data",
+        cloud.user_data.is_some(),
+        ScalarType::U8,
+        &mut props,
+    );
+    opt(
+        "point_source_id",
+        cloud.point_source_id.is_some(),
+        ScalarType::U16,
+        &mut props,
+    );
+    opt(
+        "gps_time",
+        cloud.gps_time.is_some(),
+        ScalarType::F64,
+        &mut props,
+    );
     for c in ["red", "green", "blue"] {
         opt(c, cloud.rgb.is_some(), ScalarType::U16, &mut props);
     }
@@ -532,6 +683,21 @@ pub fn write(cloud: &PointCloud, w: &mut dyn Write, path: &Path, opts: &PlyWrite
     head += &format!("element vertex {}\n", cloud.len());
     for (name, ty) in &props {
         head += &format!("property {} {}\n", ply_type_name(*ty), name);
+    }
+    if let Some(l) = &cloud.las {
+        // Lets a PLY→LAS conversion restore the source's precision and point format.
+        head += &format!(
+            "comment cambium_las {}.{} {} {} {} {} {} {} {}\n",
+            l.version.0,
+            l.version.1,
+            l.point_format,
+            l.scale[0],
+            l.scale[1],
+            l.scale[2],
+            l.offset[0],
+            l.offset[1],
+            l.offset[2]
+        );
     }
     head += "end_header\n";
     w.write_all(head.as_bytes()).map_err(ioe)?;
@@ -640,11 +806,19 @@ mod tests {
         c.intensity = Some(vec![7, 8]);
         c.gps_time = Some(vec![1.25, 2.5]);
         c.rgb = Some(vec![[1, 2, 3], [4, 5, 65535]]);
-        c.extra.push(ExtraColumn::new("tree_id", ScalarType::U32, vec![3.0, 4.0]));
+        c.extra
+            .push(ExtraColumn::new("tree_id", ScalarType::U32, vec![3.0, 4.0]));
         c.crs = Some(Crs::from_epsg(32633));
         for ascii in [false, true] {
             let mut buf = Vec::new();
-            write(&c, &mut buf, Path::new("x.ply"), &PlyWriteOptions { ascii }, &NoProgress).unwrap();
+            write(
+                &c,
+                &mut buf,
+                Path::new("x.ply"),
+                &PlyWriteOptions { ascii },
+                &NoProgress,
+            )
+            .unwrap();
             let f = write_tmp(&buf);
             let back = read(f.path(), &NoProgress).unwrap();
             assert_eq!(back.x, c.x);
@@ -660,7 +834,10 @@ mod tests {
     fn absurd_vertex_count_is_refused() {
         let f = write_tmp(b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0");
         let e = read(f.path(), &NoProgress).unwrap_err().to_string();
-        assert!(e.contains("truncated") && e.contains("1000000000000"), "{e}");
+        assert!(
+            e.contains("truncated") && e.contains("1000000000000"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -103,7 +103,11 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
         });
     }
     let text = std::str::from_utf8(&data).map_err(|e| {
-        let line = data[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
+        let line = data[..e.valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            + 1;
         Error::line(path, line as u64, "not UTF-8 text")
     })?;
     // First meaningful line: header or data.
@@ -133,7 +137,10 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     let is_header = first_tokens.iter().any(|t| t.parse::<f64>().is_err());
     let names: Vec<String> = match (&opts.columns, is_header) {
         (Some(c), _) => c.clone(),
-        (None, true) => first_tokens.iter().map(|s| s.trim_matches('"').to_string()).collect(),
+        (None, true) => first_tokens
+            .iter()
+            .map(|s| s.trim_matches('"').to_string())
+            .collect(),
         (None, false) => (0..first_tokens.len())
             .map(|k| match k {
                 0 => "x".to_string(),
@@ -164,16 +171,25 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
         if !cols.contains(&axis) {
             return Err(Error::format(
                 path,
-                format!("no '{nm}' column (columns: {}); give --columns x,y,z,...", names.join(",")),
+                format!(
+                    "no '{nm}' column (columns: {}); give --columns x,y,z,...",
+                    names.join(",")
+                ),
             ));
         }
     }
     let body_start = if is_header {
-        text[first_start..].find('\n').map_or(text.len(), |p| first_start + p + 1)
+        text[first_start..]
+            .find('\n')
+            .map_or(text.len(), |p| first_start + p + 1)
     } else {
         first_start
     };
-    let body_first_line = if is_header { first_line + 1 } else { first_line };
+    let body_first_line = if is_header {
+        first_line + 1
+    } else {
+        first_line
+    };
     let body = &text[body_start.min(text.len())..];
 
     // Blocks of whole lines, parsed in parallel, each knowing its first line number.
@@ -210,19 +226,30 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
                         return Err(Error::line(
                             path,
                             ln,
-                            format!("more than the {ncols} fields of the header ({})", names.join(",")),
+                            format!(
+                                "more than the {ncols} fields of the header ({})",
+                                names.join(",")
+                            ),
                         ));
                     }
                     if cols[k] != Col::Skip {
                         let v = tok.parse::<f64>().map_err(|_| {
-                            Error::line(path, ln, format!("'{tok}' in column '{}' is not a number", names[k]))
+                            Error::line(
+                                path,
+                                ln,
+                                format!("'{tok}' in column '{}' is not a number", names[k]),
+                            )
                         })?;
                         out[k].push(v);
                     }
                     k += 1;
                 }
                 if k < ncols {
-                    return Err(Error::line(path, ln, format!("{k} fields, expected {ncols} ({})", names.join(","))));
+                    return Err(Error::line(
+                        path,
+                        ln,
+                        format!("{k} fields, expected {ncols} ({})", names.join(",")),
+                    ));
                 }
                 for (axis, nm) in [(Col::X, "x"), (Col::Y, "y"), (Col::Z, "z")] {
                     let kk = cols.iter().position(|c| *c == axis).unwrap();
@@ -277,17 +304,31 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     if rgb.iter().any(Option::is_some) {
         let n = cloud.len();
         // 8-bit colour (all values ≤ 255) is scaled to LAS's 16 bits.
-        let max = rgb.iter().flatten().flatten().fold(0.0f64, |m, &v| m.max(v));
+        let max = rgb
+            .iter()
+            .flatten()
+            .flatten()
+            .fold(0.0f64, |m, &v| m.max(v));
         let f = if max <= 255.0 { 257.0 } else { 1.0 };
         let get = |c: &Option<Vec<f64>>, i: usize| c.as_ref().map_or(0, |v| (v[i] * f) as u16);
-        cloud.rgb = Some((0..n).map(|i| [get(&rgb[0], i), get(&rgb[1], i), get(&rgb[2], i)]).collect());
+        cloud.rgb = Some(
+            (0..n)
+                .map(|i| [get(&rgb[0], i), get(&rgb[1], i), get(&rgb[2], i)])
+                .collect(),
+        );
     }
     cloud.extra = extra.into_iter().flatten().collect();
     Ok(cloud)
 }
 
 /// Writes the cloud as delimited text with a header line.
-pub fn write(cloud: &PointCloud, w: &mut dyn Write, path: &Path, delimiter: u8, progress: &dyn Progress) -> Result<()> {
+pub fn write(
+    cloud: &PointCloud,
+    w: &mut dyn Write,
+    path: &Path,
+    delimiter: u8,
+    progress: &dyn Progress,
+) -> Result<()> {
     let ioe = |e: std::io::Error| Error::io(path, e);
     let d = delimiter as char;
     let mut names: Vec<String> = vec!["x".into(), "y".into(), "z".into()];
@@ -401,7 +442,12 @@ mod tests {
         assert_eq!(c.rgb.unwrap()[0], [65535, 128 * 257, 0]);
         let f = tmp("10;20;30;7\n");
         let o = TextOptions {
-            columns: Some(vec!["y".into(), "x".into(), "z".into(), "classification".into()]),
+            columns: Some(vec![
+                "y".into(),
+                "x".into(),
+                "z".into(),
+                "classification".into(),
+            ]),
             delimiter: None,
         };
         let c = read(f.path(), &o, &NoProgress).unwrap();
@@ -412,13 +458,22 @@ mod tests {
     #[test]
     fn bad_lines_are_named() {
         let f = tmp("x y z\n1 2 3\n1 2\n");
-        let e = read(f.path(), &TextOptions::default(), &NoProgress).unwrap_err().to_string();
+        let e = read(f.path(), &TextOptions::default(), &NoProgress)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 3") && e.contains("2 fields"), "{e}");
         let f = tmp("x y z\n1 2 3\n1 abc 3\n");
-        let e = read(f.path(), &TextOptions::default(), &NoProgress).unwrap_err().to_string();
-        assert!(e.contains("line 3") && e.contains("'abc'") && e.contains("column 'y'"), "{e}");
+        let e = read(f.path(), &TextOptions::default(), &NoProgress)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 3") && e.contains("'abc'") && e.contains("column 'y'"),
+            "{e}"
+        );
         let f = tmp("x y z\n1 2 inf\n");
-        let e = read(f.path(), &TextOptions::default(), &NoProgress).unwrap_err().to_string();
+        let e = read(f.path(), &TextOptions::default(), &NoProgress)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 2") && e.contains("z is inf"), "{e}");
     }
 
@@ -426,7 +481,8 @@ mod tests {
     fn round_trip() {
         let mut c = PointCloud::from_xyz(&[[1.5, 2.25, -3.125], [4.0, 5.0, 6.0]]);
         c.classification = Some(vec![2, 5]);
-        c.extra.push(ExtraColumn::new("tree_id", ScalarType::F64, vec![1.0, 2.0]));
+        c.extra
+            .push(ExtraColumn::new("tree_id", ScalarType::F64, vec![1.0, 2.0]));
         let mut buf = Vec::new();
         write(&c, &mut buf, Path::new("x.csv"), b',', &NoProgress).unwrap();
         let f = tmp(std::str::from_utf8(&buf).unwrap());

@@ -1,0 +1,115 @@
+//! `cambium info` and `cambium convert` end to end.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn cambium(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cambium"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn shared_file(rel: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIP: {} not found", p.display());
+        None
+    }
+}
+
+#[test]
+fn info_json_has_snake_case_keys() {
+    let Some(p) = shared_file("chablais3/las_chablais3.laz") else {
+        return;
+    };
+    let (code, out, err) = cambium(&["info", p.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).expect("JSON on stdout");
+    assert_eq!(j["point_count"], 92097);
+    assert_eq!(j["point_format"], 1);
+    assert_eq!(j["crs"]["epsg"], 2154);
+    assert_eq!(j["format"], "laz");
+    assert_eq!(j["classification_counts"]["2"], 8047);
+    assert!(j["bounds"]["min"][0].as_f64().unwrap() > 900_000.0);
+    assert!(j["density_per_m2"].as_f64().unwrap() > 10.0);
+}
+
+#[test]
+fn convert_merges_crops_and_subsamples() {
+    let Some(p) = shared_file("lidr/MixedConifer.laz") else {
+        return;
+    };
+    let d = tempfile::tempdir().unwrap();
+    let ply = d.path().join("a.ply");
+    let (code, _, err) = cambium(&["convert", p.to_str().unwrap(), ply.to_str().unwrap(), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    // Merge the LAZ and its PLY copy: twice the points.
+    let merged = d.path().join("m.laz");
+    let (code, _, err) = cambium(&[
+        "convert",
+        p.to_str().unwrap(),
+        ply.to_str().unwrap(),
+        merged.to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (_, out, _) = cambium(&["info", merged.to_str().unwrap(), "--json"]);
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(j["point_count"], 2 * 37657);
+    // Crop a circle and keep only ground.
+    let cropped = d.path().join("c.csv");
+    let (_, out, _) = cambium(&["info", p.to_str().unwrap(), "--json"]);
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let cx =
+        (j["bounds"]["min"][0].as_f64().unwrap() + j["bounds"]["max"][0].as_f64().unwrap()) / 2.0;
+    let cy =
+        (j["bounds"]["min"][1].as_f64().unwrap() + j["bounds"]["max"][1].as_f64().unwrap()) / 2.0;
+    let circle = format!("{cx},{cy},20");
+    let (code, _, err) = cambium(&[
+        "convert",
+        p.to_str().unwrap(),
+        cropped.to_str().unwrap(),
+        "--crop-circle",
+        &circle,
+        "--classes",
+        "2",
+        "--voxel",
+        "1.0",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(&cropped).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("x,y,z,"), "{header}");
+    let cls = header
+        .split(',')
+        .position(|c| c == "classification")
+        .unwrap();
+    let mut n = 0;
+    for l in lines {
+        let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+        assert!((f[0] - cx).hypot(f[1] - cy) <= 20.0 + 1e-6);
+        assert_eq!(f[cls], 2.0);
+        n += 1;
+    }
+    assert!(n > 100 && n < 2000, "{n} points");
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for sub in ["info", "convert"] {
+        let (code, out, _) = cambium(&[sub, "--help"]);
+        assert_eq!(code, 0);
+        assert!(out.contains("Usage"), "{sub}: {out}");
+    }
+}

@@ -1,0 +1,228 @@
+//! Reads every point file of ../shared/data and checks it against an independent parse of the
+//! LAS header bytes; round trips LAS→LAZ→LAS and LAS→PLY→LAS keep every point.
+//! Skipped, with a message, when ../shared is absent.
+
+use cambium::io::{self, NoProgress};
+use cambium::PointCloud;
+use std::path::{Path, PathBuf};
+
+fn shared() -> Option<PathBuf> {
+    let p = std::env::var_os("CAMBIUM_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
+    if p.join("data").is_dir() {
+        Some(p.join("data"))
+    } else {
+        eprintln!("SKIP: ../shared/data not found (set CAMBIUM_SHARED); shared-data tests skipped");
+        None
+    }
+}
+
+fn files(dir: &Path, exts: &[&str]) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(files(&p, exts));
+        } else if p
+            .extension()
+            .and_then(|x| x.to_str())
+            .is_some_and(|x| exts.contains(&x.to_ascii_lowercase().as_str()))
+        {
+            out.push(p);
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The fields of a LAS header, parsed here from the bytes (LAS 1.4 R15 table 3), independent of
+/// the `las` crate.
+struct RawHeader {
+    point_format: u8,
+    count: u64,
+    min: [f64; 3],
+    max: [f64; 3],
+    scale: [f64; 3],
+}
+
+fn raw_header(p: &Path) -> RawHeader {
+    let b = std::fs::read(p).unwrap();
+    let f64_at = |o: usize| f64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+    let minor = b[25];
+    let legacy = u32::from_le_bytes(b[107..111].try_into().unwrap()) as u64;
+    let count = if minor >= 4 {
+        let c = u64::from_le_bytes(b[247..255].try_into().unwrap());
+        if c == 0 {
+            legacy
+        } else {
+            c
+        }
+    } else {
+        legacy
+    };
+    RawHeader {
+        point_format: b[104] & 0x3f,
+        count,
+        scale: [f64_at(131), f64_at(139), f64_at(147)],
+        max: [f64_at(179), f64_at(195), f64_at(211)],
+        min: [f64_at(187), f64_at(203), f64_at(219)],
+    }
+}
+
+#[test]
+fn info_agrees_with_every_las_header() {
+    let Some(data) = shared() else { return };
+    let las_files = files(&data, &["las", "laz"]);
+    assert!(
+        las_files.len() >= 10,
+        "expected the shared LAS/LAZ files, found {}",
+        las_files.len()
+    );
+    for p in &las_files {
+        let h = raw_header(p);
+        let info = cambium::info::info(p, false, &Default::default(), &NoProgress).unwrap();
+        assert_eq!(info.point_count, h.count, "{}", p.display());
+        assert_eq!(info.point_format, Some(h.point_format), "{}", p.display());
+        let b = info.bounds.as_ref().unwrap();
+        for k in 0..3 {
+            assert_eq!(b.min[k], h.min[k], "{} min[{k}]", p.display());
+            assert_eq!(b.max[k], h.max[k], "{} max[{k}]", p.display());
+        }
+        // The points themselves: as many as promised, inside the header's bounds.
+        let c = io::read_path(p).unwrap();
+        assert_eq!(c.len() as u64, h.count, "{}", p.display());
+        let pb = c.bounds();
+        for k in 0..3 {
+            assert!(
+                (pb.min[k] - h.min[k]).abs() <= h.scale[k],
+                "{} points min[{k}] {} vs header {}",
+                p.display(),
+                pb.min[k],
+                h.min[k]
+            );
+            assert!(
+                (pb.max[k] - h.max[k]).abs() <= h.scale[k],
+                "{} points max[{k}] {} vs header {}",
+                p.display(),
+                pb.max[k],
+                h.max[k]
+            );
+        }
+        // And the JSON form parses with the promised keys.
+        let j: serde_json::Value =
+            serde_json::from_str(&serde_json::to_string(&info).unwrap()).unwrap();
+        for key in [
+            "point_count",
+            "bounds",
+            "point_format",
+            "crs",
+            "classification_counts",
+            "density_per_m2",
+        ] {
+            assert!(j.get(key).is_some(), "{}: JSON lacks {key}", p.display());
+        }
+    }
+}
+
+#[test]
+fn text_files_read() {
+    let Some(data) = shared() else { return };
+    let dir = data.join("itsme");
+    for name in ["tree_1_pc.txt", "dtm.txt"] {
+        let p = dir.join(name);
+        if !p.exists() {
+            continue;
+        }
+        let c = io::read_path(&p).unwrap();
+        let lines = std::fs::read_to_string(&p)
+            .unwrap()
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .count();
+        assert_eq!(c.len(), lines, "{}", p.display());
+        let info = cambium::info::info(&p, false, &Default::default(), &NoProgress).unwrap();
+        assert_eq!(info.point_count as usize, lines);
+    }
+}
+
+/// Every column of `a` equals `b`'s, coordinates within half the LAS scale.
+fn assert_same_points(a: &PointCloud, b: &PointCloud, scale: [f64; 3], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: count");
+    for i in 0..a.len() {
+        let (pa, pb) = (a.point(i), b.point(i));
+        for k in 0..3 {
+            assert!(
+                (pa[k] - pb[k]).abs() <= 0.5 * scale[k] + 1e-9,
+                "{what}: point {i} axis {k}: {} vs {}",
+                pa[k],
+                pb[k]
+            );
+        }
+    }
+    assert_eq!(a.intensity, b.intensity, "{what}: intensity");
+    assert_eq!(a.return_number, b.return_number, "{what}: return_number");
+    assert_eq!(
+        a.number_of_returns, b.number_of_returns,
+        "{what}: number_of_returns"
+    );
+    assert_eq!(a.classification, b.classification, "{what}: classification");
+    assert_eq!(a.flags, b.flags, "{what}: flags");
+    assert_eq!(a.scan_angle, b.scan_angle, "{what}: scan_angle");
+    assert_eq!(a.user_data, b.user_data, "{what}: user_data");
+    assert_eq!(
+        a.point_source_id, b.point_source_id,
+        "{what}: point_source_id"
+    );
+    assert_eq!(a.gps_time, b.gps_time, "{what}: gps_time");
+    assert_eq!(a.rgb, b.rgb, "{what}: rgb");
+    assert_eq!(a.nir, b.nir, "{what}: nir");
+    assert_eq!(a.extra.len(), b.extra.len(), "{what}: extra columns");
+    for (ea, eb) in a.extra.iter().zip(&b.extra) {
+        assert_eq!(ea.name, eb.name, "{what}: extra name");
+        for i in 0..a.len() {
+            let tol = ea.scale.unwrap_or(0.0) * 0.5 + 1e-9 * ea.values[i].abs().max(1.0);
+            assert!(
+                (ea.values[i] - eb.values[i]).abs() <= tol,
+                "{what}: extra {} point {i}",
+                ea.name
+            );
+        }
+    }
+    assert_eq!(
+        a.crs.as_ref().map(|c| c.epsg),
+        b.crs.as_ref().map(|c| c.epsg),
+        "{what}: crs"
+    );
+}
+
+#[test]
+fn round_trips_keep_points_and_attributes() {
+    let Some(data) = shared() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    for p in files(&data, &["las", "laz"]) {
+        let src = io::read_path(&p).unwrap();
+        let scale = src.las.as_ref().unwrap().scale;
+        let name = p.file_stem().unwrap().to_string_lossy().to_string();
+        // LAS → LAZ → LAS
+        let laz = tmp.path().join(format!("{name}.laz"));
+        io::write_path(&src, &laz).unwrap();
+        let back = io::read_path(&laz).unwrap();
+        let las = tmp.path().join(format!("{name}.las"));
+        io::write_path(&back, &las).unwrap();
+        let back = io::read_path(&las).unwrap();
+        assert_same_points(&src, &back, scale, &format!("{name} LAS→LAZ→LAS"));
+        assert_eq!(
+            back.las.as_ref().unwrap().point_format,
+            src.las.as_ref().unwrap().point_format
+        );
+        // LAS → PLY → LAS
+        let ply = tmp.path().join(format!("{name}.ply"));
+        io::write_path(&src, &ply).unwrap();
+        let via_ply = io::read_path(&ply).unwrap();
+        let las2 = tmp.path().join(format!("{name}_ply.las"));
+        io::write_path(&via_ply, &las2).unwrap();
+        let back = io::read_path(&las2).unwrap();
+        assert_same_points(&src, &back, scale, &format!("{name} LAS→PLY→LAS"));
+    }
+}
