@@ -31,12 +31,7 @@ fn make_las(dir: &Path, name: &str, extended: bool) -> PathBuf {
     }
     std::fs::write(&xyz, text).unwrap();
     let out = dir.join(name);
-    let (code, _, err) = cambium(&[
-        "convert",
-        xyz.to_str().unwrap(),
-        out.to_str().unwrap(),
-        "-q",
-    ]);
+    let (code, _, err) = cambium(&["convert", xyz.to_str().unwrap(), out.to_str().unwrap(), "-q"]);
     assert_eq!(code, 0, "{err}");
     out
 }
@@ -95,11 +90,7 @@ fn truncated_laz() {
 fn wrong_magic() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("zip.las");
-    std::fs::write(
-        &p,
-        b"PK\x03\x04\x14\x00\x00\x00 this is a zip, not a LAS file",
-    )
-    .unwrap();
+    std::fs::write(&p, b"PK\x03\x04\x14\x00\x00\x00 this is a zip, not a LAS file").unwrap();
     let err = expect_clean_failure(&p, d.path());
     assert!(err.contains("LASF"), "{err}");
 }
@@ -195,9 +186,6 @@ fn crs_mismatch_is_refused() {
         out.to_str().unwrap(),
     ]);
     assert_ne!(code, 0);
-    assert!(
-        err.contains("EPSG:2154") && err.contains("EPSG:32631"),
-        "{err}"
-    );
+    assert!(err.contains("EPSG:2154") && err.contains("EPSG:32631"), "{err}");
     assert!(!out.exists());
 }

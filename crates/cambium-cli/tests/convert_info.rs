@@ -70,10 +70,8 @@ fn convert_merges_crops_and_subsamples() {
     let cropped = d.path().join("c.csv");
     let (_, out, _) = cambium(&["info", p.to_str().unwrap(), "--json"]);
     let j: serde_json::Value = serde_json::from_str(&out).unwrap();
-    let cx =
-        (j["bounds"]["min"][0].as_f64().unwrap() + j["bounds"]["max"][0].as_f64().unwrap()) / 2.0;
-    let cy =
-        (j["bounds"]["min"][1].as_f64().unwrap() + j["bounds"]["max"][1].as_f64().unwrap()) / 2.0;
+    let cx = (j["bounds"]["min"][0].as_f64().unwrap() + j["bounds"]["max"][0].as_f64().unwrap()) / 2.0;
+    let cy = (j["bounds"]["min"][1].as_f64().unwrap() + j["bounds"]["max"][1].as_f64().unwrap()) / 2.0;
     let circle = format!("{cx},{cy},20");
     let (code, _, err) = cambium(&[
         "convert",
@@ -91,10 +89,7 @@ fn convert_merges_crops_and_subsamples() {
     let mut lines = text.lines();
     let header = lines.next().unwrap();
     assert!(header.starts_with("x,y,z,"), "{header}");
-    let cls = header
-        .split(',')
-        .position(|c| c == "classification")
-        .unwrap();
+    let cls = header.split(',').position(|c| c == "classification").unwrap();
     let mut n = 0;
     for l in lines {
         let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();

@@ -411,12 +411,7 @@ impl PointCloud {
     pub fn append(&mut self, other: &PointCloud) {
         let n0 = self.len();
         let n1 = other.len();
-        fn merge<T: Copy + Default>(
-            a: &mut Option<Vec<T>>,
-            b: &Option<Vec<T>>,
-            n0: usize,
-            n1: usize,
-        ) {
+        fn merge<T: Copy + Default>(a: &mut Option<Vec<T>>, b: &Option<Vec<T>>, n0: usize, n1: usize) {
             match (a.as_mut(), b) {
                 (Some(a), Some(b)) => a.extend_from_slice(b),
                 (Some(a), None) => a.resize(n0 + n1, T::default()),
@@ -433,12 +428,7 @@ impl PointCloud {
         self.z.extend_from_slice(&other.z);
         merge(&mut self.intensity, &other.intensity, n0, n1);
         merge(&mut self.return_number, &other.return_number, n0, n1);
-        merge(
-            &mut self.number_of_returns,
-            &other.number_of_returns,
-            n0,
-            n1,
-        );
+        merge(&mut self.number_of_returns, &other.number_of_returns, n0, n1);
         merge(&mut self.classification, &other.classification, n0, n1);
         merge(&mut self.flags, &other.flags, n0, n1);
         merge(&mut self.scan_angle, &other.scan_angle, n0, n1);
@@ -458,10 +448,7 @@ impl PointCloud {
             if self.extra(&o.name).is_none() {
                 let mut values = vec![0.0; n0];
                 values.extend_from_slice(&o.values);
-                self.extra.push(ExtraColumn {
-                    values,
-                    ..o.clone()
-                });
+                self.extra.push(ExtraColumn { values, ..o.clone() });
             }
         }
     }
@@ -481,18 +468,12 @@ impl PointCloud {
         check("z", Some(self.z.len()));
         check("intensity", self.intensity.as_ref().map(Vec::len));
         check("return_number", self.return_number.as_ref().map(Vec::len));
-        check(
-            "number_of_returns",
-            self.number_of_returns.as_ref().map(Vec::len),
-        );
+        check("number_of_returns", self.number_of_returns.as_ref().map(Vec::len));
         check("classification", self.classification.as_ref().map(Vec::len));
         check("flags", self.flags.as_ref().map(Vec::len));
         check("scan_angle", self.scan_angle.as_ref().map(Vec::len));
         check("user_data", self.user_data.as_ref().map(Vec::len));
-        check(
-            "point_source_id",
-            self.point_source_id.as_ref().map(Vec::len),
-        );
+        check("point_source_id", self.point_source_id.as_ref().map(Vec::len));
         check("gps_time", self.gps_time.as_ref().map(Vec::len));
         check("rgb", self.rgb.as_ref().map(Vec::len));
         check("nir", self.nir.as_ref().map(Vec::len));
@@ -523,11 +504,7 @@ mod tests {
     fn select_keeps_all_columns() {
         let mut c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
         c.intensity = Some(vec![1, 2, 3]);
-        c.set_extra(ExtraColumn::new(
-            "tree_id",
-            ScalarType::U32,
-            vec![7.0, 8.0, 9.0],
-        ));
+        c.set_extra(ExtraColumn::new("tree_id", ScalarType::U32, vec![7.0, 8.0, 9.0]));
         let s = c.select(&[2, 0]);
         assert_eq!(s.x, vec![4.0, 0.0]);
         assert_eq!(s.intensity, Some(vec![3, 1]));

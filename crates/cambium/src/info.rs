@@ -152,9 +152,7 @@ pub fn info(
     progress: &dyn Progress,
 ) -> Result<FileInfo> {
     let format = io::detect(path)?;
-    let file_size_bytes = std::fs::metadata(path)
-        .map_err(|e| Error::io(path, e))?
-        .len();
+    let file_size_bytes = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
     let mut out = FileInfo {
         path: path.display().to_string(),
         format,
@@ -214,8 +212,7 @@ pub fn info(
                 if let Some(b) = pass.bounds.filter(|b| !b.is_empty()) {
                     let tol = h.scale.iter().fold(0.0f64, |m, &s| m.max(s));
                     let off = (0..3).any(|k| {
-                        (b.min[k] - h.bounds.min[k]).abs() > tol
-                            || (b.max[k] - h.bounds.max[k]).abs() > tol
+                        (b.min[k] - h.bounds.min[k]).abs() > tol || (b.max[k] - h.bounds.max[k]).abs() > tol
                     });
                     if off {
                         out.warnings.push(format!(

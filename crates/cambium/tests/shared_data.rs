@@ -110,8 +110,7 @@ fn info_agrees_with_every_las_header() {
             );
         }
         // And the JSON form parses with the promised keys.
-        let j: serde_json::Value =
-            serde_json::from_str(&serde_json::to_string(&info).unwrap()).unwrap();
+        let j: serde_json::Value = serde_json::from_str(&serde_json::to_string(&info).unwrap()).unwrap();
         for key in [
             "point_count",
             "bounds",
@@ -170,10 +169,7 @@ fn assert_same_points(a: &PointCloud, b: &PointCloud, scale: [f64; 3], what: &st
     assert_eq!(a.flags, b.flags, "{what}: flags");
     assert_eq!(a.scan_angle, b.scan_angle, "{what}: scan_angle");
     assert_eq!(a.user_data, b.user_data, "{what}: user_data");
-    assert_eq!(
-        a.point_source_id, b.point_source_id,
-        "{what}: point_source_id"
-    );
+    assert_eq!(a.point_source_id, b.point_source_id, "{what}: point_source_id");
     assert_eq!(a.gps_time, b.gps_time, "{what}: gps_time");
     assert_eq!(a.rgb, b.rgb, "{what}: rgb");
     assert_eq!(a.nir, b.nir, "{what}: nir");

@@ -89,7 +89,10 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
                         a.describe()
                     ),
                     (Some(_), None) | (None, Some(_)) => {
-                        tracing::warn!("{}: one input has a CRS and another none; keeping the first CRS found", path.display())
+                        tracing::warn!(
+                            "{}: one input has a CRS and another none; keeping the first CRS found",
+                            path.display()
+                        )
                     }
                     _ => {}
                 }

@@ -40,29 +40,19 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         format!(
             "{}{}",
             info.format.name(),
-            info.version
-                .as_ref()
-                .map(|v| format!(" {v}"))
-                .unwrap_or_default()
+            info.version.as_ref().map(|v| format!(" {v}")).unwrap_or_default()
         ),
     );
     line("size", format!("{} bytes", info.file_size_bytes));
     if let Some(pf) = info.point_format {
         line(
             "point format",
-            format!(
-                "{pf} ({} bytes a record)",
-                info.point_record_length.unwrap_or(0)
-            ),
+            format!("{pf} ({} bytes a record)", info.point_record_length.unwrap_or(0)),
         );
     }
     line("points", info.point_count.to_string());
     if let Some(r) = &info.points_by_return {
-        let r: Vec<String> = r
-            .iter()
-            .take_while(|_| true)
-            .map(|v| v.to_string())
-            .collect();
+        let r: Vec<String> = r.iter().take_while(|_| true).map(|v| v.to_string()).collect();
         line("points by return", r.join(" "));
     }
     if let Some(b) = &info.bounds {
@@ -89,10 +79,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(sw) = &info.generating_software {
         line(
             "software",
-            format!(
-                "{sw} / {}",
-                info.system_identifier.clone().unwrap_or_default()
-            ),
+            format!("{sw} / {}", info.system_identifier.clone().unwrap_or_default()),
         );
     }
     line("attributes", info.attributes.join(" "));

@@ -313,11 +313,7 @@ fn bbox<const D: usize>(items: &[([f64; D], u32)]) -> ([f64; D], [f64; D]) {
     (lo, hi)
 }
 
-fn build_node<const D: usize>(
-    items: &mut [([f64; D], u32)],
-    start: usize,
-    nodes: &mut Vec<Node<D>>,
-) -> u32 {
+fn build_node<const D: usize>(items: &mut [([f64; D], u32)], start: usize, nodes: &mut Vec<Node<D>>) -> u32 {
     let (lo, hi) = bbox(items);
     let me = nodes.len() as u32;
     nodes.push(Node {
@@ -370,22 +366,14 @@ mod tests {
     }
 
     fn brute_within(pts: &[[f64; 3]], q: &[f64; 3], r: f64) -> Vec<usize> {
-        (0..pts.len())
-            .filter(|&i| d2(&pts[i], q) <= r * r)
-            .collect()
+        (0..pts.len()).filter(|&i| d2(&pts[i], q) <= r * r).collect()
     }
 
     #[test]
     fn radius_search_and_count_match_brute_force() {
         let pts = random(5000, 1);
         let t = KdTree::build(&pts);
-        for (qi, r) in [
-            (0usize, 0.3),
-            (17, 1.0),
-            (999, 2.5),
-            (4000, 0.0),
-            (123, 20.0),
-        ] {
+        for (qi, r) in [(0usize, 0.3), (17, 1.0), (999, 2.5), (4000, 0.0), (123, 20.0)] {
             let q = pts[qi];
             let mut got = t.within(&q, r);
             got.sort();
@@ -405,9 +393,7 @@ mod tests {
         let t = KdTree::build(&pts);
         let q = [5.0, 5.0, 1.5];
         let got = t.knn(&q, 10);
-        let mut all: Vec<(usize, f64)> = (0..pts.len())
-            .map(|i| (i, d2(&pts[i], &q).sqrt()))
-            .collect();
+        let mut all: Vec<(usize, f64)> = (0..pts.len()).map(|i| (i, d2(&pts[i], &q).sqrt())).collect();
         all.sort_by(|a, b| a.1.total_cmp(&b.1));
         assert_eq!(
             got.iter().map(|x| x.0).collect::<Vec<_>>(),
@@ -444,9 +430,7 @@ mod tests {
 
     #[test]
     fn two_dimensional() {
-        let pts: Vec<[f64; 2]> = (0..100)
-            .map(|i| [(i % 10) as f64, (i / 10) as f64])
-            .collect();
+        let pts: Vec<[f64; 2]> = (0..100).map(|i| [(i % 10) as f64, (i / 10) as f64]).collect();
         let t = KdTree::build(&pts);
         assert_eq!(t.count_within(&[5.0, 5.0], 1.0), 5);
         assert_eq!(t.nearest(&[9.2, 9.1]).unwrap().0, 99);

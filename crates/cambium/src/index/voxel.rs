@@ -55,10 +55,7 @@ impl VoxelIndex {
     /// Groups `points` into cubes of edge `size`, the grid anchored at `origin`. Points with a
     /// non-finite coordinate, or too far from the origin for 32-bit keys, are left out.
     pub fn build(points: &[[f64; 3]], size: f64, origin: [f64; 3]) -> VoxelIndex {
-        assert!(
-            size > 0.0 && size.is_finite(),
-            "voxel size must be positive"
-        );
+        assert!(size > 0.0 && size.is_finite(), "voxel size must be positive");
         let mut keyed: Vec<(VoxelKey, u32)> = points
             .iter()
             .enumerate()
@@ -76,11 +73,7 @@ impl VoxelIndex {
             order.push(*i);
         }
         starts.push(order.len() as u32);
-        let map = keys
-            .iter()
-            .enumerate()
-            .map(|(c, k)| (*k, c as u32))
-            .collect();
+        let map = keys.iter().enumerate().map(|(c, k)| (*k, c as u32)).collect();
         VoxelIndex {
             size,
             origin,
@@ -123,10 +116,7 @@ impl VoxelIndex {
 
     /// Occupied voxels with their point indices, in key order.
     pub fn iter(&self) -> impl Iterator<Item = (&VoxelKey, &[u32])> {
-        self.keys
-            .iter()
-            .enumerate()
-            .map(move |(c, k)| (k, self.cell(c)))
+        self.keys.iter().enumerate().map(move |(c, k)| (k, self.cell(c)))
     }
 
     pub fn contains(&self, k: &VoxelKey) -> bool {

@@ -17,10 +17,7 @@ impl AtomicFile {
     pub fn create(target: &Path) -> Result<AtomicFile> {
         let dir = parent_dir(target);
         if target.is_dir() {
-            return Err(Error::format(
-                target,
-                "is a directory, expected a file name",
-            ));
+            return Err(Error::format(target, "is a directory, expected a file name"));
         }
         let tmp = tempfile::Builder::new()
             .prefix(".cambium-")
@@ -82,10 +79,7 @@ fn annotate(e: std::io::Error, dir: &Path) -> std::io::Error {
     let what = match e.kind() {
         std::io::ErrorKind::NotFound => format!("folder {} does not exist", dir.display()),
         std::io::ErrorKind::PermissionDenied => {
-            format!(
-                "cannot write in folder {} (permission denied)",
-                dir.display()
-            )
+            format!("cannot write in folder {} (permission denied)", dir.display())
         }
         _ => format!("cannot create a file in {}: {e}", dir.display()),
     };
@@ -102,9 +96,7 @@ mod tests {
         let target = dir.path().join("out.txt");
         let r = write_atomic(&target, |w| {
             w.write_all(b"half").unwrap();
-            Err(Error::Invalid {
-                what: "boom".into(),
-            })
+            Err(Error::Invalid { what: "boom".into() })
         });
         assert!(r.is_err());
         assert!(!target.exists());

@@ -94,8 +94,7 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
     }
     let mut head = vec![0u8; 375.min(size as usize)];
     file.read_exact(&mut head).map_err(|e| Error::io(path, e))?;
-    file.seek(SeekFrom::Start(0))
-        .map_err(|e| Error::io(path, e))?;
+    file.seek(SeekFrom::Start(0)).map_err(|e| Error::io(path, e))?;
     if &head[..4.min(head.len())] != b"LASF" {
         return Err(Error::format(
             path,
@@ -144,7 +143,9 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
     if record_len < base as u64 {
         return Err(Error::format(
             path,
-            format!("point record length {record_len} is shorter than point format {format} needs ({base} bytes)"),
+            format!(
+                "point record length {record_len} is shorter than point format {format} needs ({base} bytes)"
+            ),
         ));
     }
     if header_size < 227 || header_size > size {
@@ -208,11 +209,7 @@ fn is_laz_vlr(v: &las::Vlr) -> bool {
 }
 
 fn decode_crs(header: &las::Header) -> Option<Crs> {
-    let crs_vlrs: Vec<RawVlr> = header
-        .all_vlrs()
-        .filter(|v| v.is_crs())
-        .map(raw_vlr)
-        .collect();
+    let crs_vlrs: Vec<RawVlr> = header.all_vlrs().filter(|v| v.is_crs()).map(raw_vlr).collect();
     if crs_vlrs.is_empty() {
         return None;
     }
@@ -272,11 +269,7 @@ pub fn epsg_from_wkt(wkt: &str) -> Option<u32> {
                         let inner = &rest[rest.find('[').unwrap() + 1..];
                         let end = inner.find(']').unwrap_or(inner.len());
                         let parts: Vec<&str> = inner[..end].split(',').collect();
-                        if parts.len() >= 2
-                            && parts[0]
-                                .trim()
-                                .trim_matches('"')
-                                .eq_ignore_ascii_case("EPSG")
+                        if parts.len() >= 2 && parts[0].trim().trim_matches('"').eq_ignore_ascii_case("EPSG")
                         {
                             found = parts[1].trim().trim_matches('"').parse().ok();
                         }
@@ -358,9 +351,7 @@ fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<Ext
 /// Reads the header of a LAS/LAZ file (and checks it against the file's size).
 pub fn read_header(path: &Path) -> Result<LasHeader> {
     let reader = open_las(path)?;
-    let file_size = std::fs::metadata(path)
-        .map_err(|e| Error::io(path, e))?
-        .len();
+    let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
     header_of(&reader, path, file_size)
 }
 
@@ -412,9 +403,7 @@ pub struct LasChunks {
 impl LasChunks {
     pub fn open(path: &Path) -> Result<LasChunks> {
         let reader = open_las(path)?;
-        let file_size = std::fs::metadata(path)
-            .map_err(|e| Error::io(path, e))?
-            .len();
+        let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
         let header = header_of(&reader, path, file_size)?;
         let h = reader.header();
         let layout = LasLayout {
@@ -452,13 +441,17 @@ impl LasChunks {
             return Ok(None);
         }
         let reader = &mut self.reader;
-        let buf = self.buf.get_or_insert_with(|| {
-            las::PointDataBuilder::new()
-                .for_header(reader.header())
-                .build()
-        });
+        let buf = self
+            .buf
+            .get_or_insert_with(|| las::PointDataBuilder::new().for_header(reader.header()).build());
         let got = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| reader.fill_points(want, buf)))
-            .map_err(|_| Error::point(&self.path, self.read, "the LAS/LAZ decoder failed (corrupt data?)"))?
+            .map_err(|_| {
+                Error::point(
+                    &self.path,
+                    self.read,
+                    "the LAS/LAZ decoder failed (corrupt data?)",
+                )
+            })?
             .map_err(|e| {
                 Error::format(
                     &self.path,
@@ -522,12 +515,7 @@ fn empty_cloud(h: &LasHeader, layout: &LasLayout) -> PointCloud {
 }
 
 /// Decodes raw point records (LAS 1.4 R15 tables 7–16) into columns.
-fn decode_records(
-    bytes: &[u8],
-    record_len: usize,
-    h: &LasHeader,
-    layout: &LasLayout,
-) -> PointCloud {
+fn decode_records(bytes: &[u8], record_len: usize, h: &LasHeader, layout: &LasLayout) -> PointCloud {
     let n = bytes.len() / record_len;
     let f = h.point_format;
     let extended = f >= 6;
@@ -582,8 +570,7 @@ fn decode_records(
             nret.push(r[14] >> 4);
             let b = r[15];
             // synthetic, key, withheld, overlap (bits 0-3), channel (4-5), dir (6), edge (7)
-            flags
-                .push((b & 0x0f) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5 | ((b >> 4) & 3) << 6);
+            flags.push((b & 0x0f) | ((b >> 6) & 1) << 4 | ((b >> 7) & 1) << 5 | ((b >> 4) & 3) << 6);
             class.push(r[16]);
             user.push(r[17]);
             angle.push(i16::from_le_bytes([r[18], r[19]]) as f32 * 0.006);
@@ -662,10 +649,7 @@ fn decode_records(
                     extras.push(ExtraColumn::new(
                         format!("{}[{k}]", d.name),
                         ScalarType::U8,
-                        bytes
-                            .chunks_exact(record_len)
-                            .map(|r| r[at + k] as f64)
-                            .collect(),
+                        bytes.chunks_exact(record_len).map(|r| r[at + k] as f64).collect(),
                     ));
                 }
             }
@@ -676,10 +660,7 @@ fn decode_records(
         extras.push(ExtraColumn::new(
             format!("extra_byte_{}", k - base),
             ScalarType::U8,
-            bytes
-                .chunks_exact(record_len)
-                .map(|r| r[k] as f64)
-                .collect(),
+            bytes.chunks_exact(record_len).map(|r| r[k] as f64).collect(),
         ));
     }
     c.extra = extras;
@@ -701,15 +682,11 @@ fn choose_format(c: &PointCloud) -> u8 {
         .classification
         .as_ref()
         .is_some_and(|v| v.iter().any(|&x| x > 31))
-        || c.return_number
-            .as_ref()
-            .is_some_and(|v| v.iter().any(|&x| x > 7))
+        || c.return_number.as_ref().is_some_and(|v| v.iter().any(|&x| x > 7))
         || c.number_of_returns
             .as_ref()
             .is_some_and(|v| v.iter().any(|&x| x > 7))
-        || c.flags
-            .as_ref()
-            .is_some_and(|v| v.iter().any(|&x| x & 0xc8 != 0));
+        || c.flags.as_ref().is_some_and(|v| v.iter().any(|&x| x & 0xc8 != 0));
     let src = c.las.as_ref().map(|l| l.point_format);
     let extended = needs_extended || src.is_some_and(|f| f >= 6);
     let gps = c.gps_time.is_some() || src.is_some_and(|f| !matches!(f, 0 | 2));
@@ -797,12 +774,7 @@ fn geokeys_vlr(epsg: u32, vertical: Option<u32>) -> las::Vlr {
     let mut keys: Vec<[u16; 4]> = vec![
         [1024, 0, 1, if geographic { 2 } else { 1 }], // GTModelTypeGeoKey
         [1025, 0, 1, 1],                              // GTRasterTypeGeoKey: PixelIsArea
-        [
-            if geographic { 2048 } else { 3072 },
-            0,
-            1,
-            epsg.min(65535) as u16,
-        ],
+        [if geographic { 2048 } else { 3072 }, 0, 1, epsg.min(65535) as u16],
     ];
     if let Some(v) = vertical {
         keys.push([4096, 0, 1, v.min(65535) as u16]);
@@ -923,8 +895,7 @@ pub fn write(
         b.vlrs.push(extra_bytes_vlr(&cloud.extra));
     }
     let header = b.into_header().map_err(err)?;
-    let mut writer =
-        las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
+    let mut writer = las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
     let record_len = base_record_len(format).unwrap() as usize + extra_len;
     let n = cloud.len();
     progress.start(n as u64, "writing");
@@ -999,22 +970,15 @@ fn encode_record(
     if format >= 6 {
         out.push((ret & 0x0f) | (nret & 0x0f) << 4);
         out.push(
-            (flags & 0x0f)
-                | ((flags >> 6) & 3) << 4
-                | ((flags >> 4) & 1) << 6
-                | ((flags >> 5) & 1) << 7,
+            (flags & 0x0f) | ((flags >> 6) & 3) << 4 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7,
         );
         out.push(class);
         out.push(user);
-        out.extend_from_slice(
-            &((angle / 0.006).round().clamp(-30000.0, 30000.0) as i16).to_le_bytes(),
-        );
+        out.extend_from_slice(&((angle / 0.006).round().clamp(-30000.0, 30000.0) as i16).to_le_bytes());
         out.extend_from_slice(&psid.to_le_bytes());
         out.extend_from_slice(&gps.to_le_bytes());
     } else {
-        out.push(
-            (ret & 0x07) | (nret & 0x07) << 3 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7,
-        );
+        out.push((ret & 0x07) | (nret & 0x07) << 3 | ((flags >> 4) & 1) << 6 | ((flags >> 5) & 1) << 7);
         out.push((class & 0x1f) | (flags & 0x07) << 5);
         out.push(angle.round().clamp(-128.0, 127.0) as i8 as u8);
         out.push(user);
@@ -1026,18 +990,14 @@ fn encode_record(
     let rgb = c.rgb.as_ref().map_or([0; 3], |v| v[i]);
     let wave = c.waveform.as_ref().map_or([0u8; 29], |v| v[i]);
     match format {
-        2 | 3 | 7 => rgb
-            .iter()
-            .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+        2 | 3 | 7 => rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         4 | 9 => out.extend_from_slice(&wave),
         5 => {
-            rgb.iter()
-                .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
             out.extend_from_slice(&wave);
         }
         8 | 10 => {
-            rgb.iter()
-                .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+            rgb.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
             out.extend_from_slice(&c.nir.as_ref().map_or(0, |v| v[i]).to_le_bytes());
             if format == 10 {
                 out.extend_from_slice(&wave);
@@ -1060,10 +1020,7 @@ mod tests {
     fn epsg_of_wkt_is_the_outer_authority() {
         let wkt = r#"PROJCS["RGF93 / Lambert-93",GEOGCS["RGF93",DATUM["x",SPHEROID["GRS 1980",6378137,298.257222101,AUTHORITY["EPSG","7019"]],AUTHORITY["EPSG","6171"]],AUTHORITY["EPSG","4171"]],UNIT["metre",1,AUTHORITY["EPSG","9001"]],AUTHORITY["EPSG","2154"]]"#;
         assert_eq!(epsg_from_wkt(wkt), Some(2154));
-        assert_eq!(
-            epsg_from_wkt(r#"PROJCRS["x",ID["EPSG",32631]]"#),
-            Some(32631)
-        );
+        assert_eq!(epsg_from_wkt(r#"PROJCRS["x",ID["EPSG",32631]]"#), Some(32631));
         assert_eq!(epsg_from_wkt("LOCAL_CS[\"x\"]"), None);
     }
 

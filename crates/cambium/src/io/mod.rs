@@ -68,10 +68,7 @@ impl Format {
 pub fn detect(path: &Path) -> Result<Format> {
     let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     if f.metadata().map_err(|e| Error::io(path, e))?.is_dir() {
-        return Err(Error::format(
-            path,
-            "is a directory, expected a point cloud file",
-        ));
+        return Err(Error::format(path, "is a directory, expected a point cloud file"));
     }
     let mut head = [0u8; 512];
     let mut n = 0;
@@ -129,9 +126,7 @@ fn looks_like_text(head: &[u8]) -> bool {
     // UTF-8 may be cut mid-character at the end of the probe.
     let s = match std::str::from_utf8(head) {
         Ok(s) => s,
-        Err(e) if e.valid_up_to() + 4 >= head.len() => {
-            std::str::from_utf8(&head[..e.valid_up_to()]).unwrap()
-        }
+        Err(e) if e.valid_up_to() + 4 >= head.len() => std::str::from_utf8(&head[..e.valid_up_to()]).unwrap(),
         Err(_) => return false,
     };
     !s.chars().any(|c| c.is_control() && !c.is_whitespace())
@@ -168,12 +163,7 @@ pub struct WriteOptions {
 }
 
 /// Writes a point cloud in the format its extension names, atomically.
-pub fn write(
-    cloud: &PointCloud,
-    path: &Path,
-    opts: &WriteOptions,
-    progress: &dyn Progress,
-) -> Result<()> {
+pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dyn Progress) -> Result<()> {
     let Some(format) = Format::from_extension(path) else {
         return Err(Error::unsupported(
             path,
@@ -215,9 +205,7 @@ pub fn write(
             )
         }),
         Format::Text => {
-            let csv = path
-                .extension()
-                .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+            let csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
             write_atomic(path, |w| {
                 xyz::write(cloud, w, path, if csv { b',' } else { b' ' }, progress)
             })
@@ -256,10 +244,7 @@ mod tests {
         let e = detect(&p).unwrap_err().to_string();
         assert!(e.contains("fake.las") && e.contains("LASF"), "{e}");
         let (_d, p) = tmp("blob.xyz", &[0u8, 1, 2, 3, 255, 254]);
-        assert!(detect(&p)
-            .unwrap_err()
-            .to_string()
-            .contains("unknown format"));
+        assert!(detect(&p).unwrap_err().to_string().contains("unknown format"));
     }
 
     #[test]
@@ -273,18 +258,11 @@ mod tests {
     fn las_round_trip_of_a_built_cloud() {
         use crate::cloud::{Crs, ExtraColumn, ScalarType};
         let d = tempfile::tempdir().unwrap();
-        let mut c = PointCloud::from_xyz(&[
-            [500000.123, 4500000.456, 100.789],
-            [500001.0, 4500002.0, 99.5],
-        ]);
+        let mut c = PointCloud::from_xyz(&[[500000.123, 4500000.456, 100.789], [500001.0, 4500002.0, 99.5]]);
         c.classification = Some(vec![2, 5]);
         c.intensity = Some(vec![100, 200]);
         c.gps_time = Some(vec![1.5, 2.5]);
-        c.set_extra(ExtraColumn::new(
-            "tree_id",
-            ScalarType::U32,
-            vec![0.0, 17.0],
-        ));
+        c.set_extra(ExtraColumn::new("tree_id", ScalarType::U32, vec![0.0, 17.0]));
         c.crs = Some(Crs::from_epsg(32633));
         for ext in ["las", "laz"] {
             let p = d.path().join(format!("a.{ext}"));

@@ -84,15 +84,10 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
     let mut las_layout = None;
     loop {
         let Some(nl) = data[pos..].iter().position(|&b| b == b'\n') else {
-            return Err(Error::format(
-                path,
-                "truncated PLY header: no 'end_header' line",
-            ));
+            return Err(Error::format(path, "truncated PLY header: no 'end_header' line"));
         };
         line_no += 1;
-        let line = String::from_utf8_lossy(&data[pos..pos + nl])
-            .trim()
-            .to_string();
+        let line = String::from_utf8_lossy(&data[pos..pos + nl]).trim().to_string();
         pos += nl + 1;
         if line_no > 100_000 {
             return Err(Error::format(path, "PLY header longer than 100000 lines"));
@@ -102,10 +97,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
         match key {
             "ply" if line_no == 1 => {}
             _ if line_no == 1 => {
-                return Err(Error::format(
-                    path,
-                    "not a PLY file: the first line is not 'ply'",
-                ))
+                return Err(Error::format(path, "not a PLY file: the first line is not 'ply'"))
             }
             "format" => {
                 encoding = Some(match w.next() {
@@ -140,9 +132,10 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
             "element" => {
                 let name = w.next().unwrap_or("").to_string();
-                let count: u64 = w.next().and_then(|s| s.parse().ok()).ok_or_else(|| {
-                    Error::line(path, line_no, "'element' needs a name and a count")
-                })?;
+                let count: u64 = w
+                    .next()
+                    .and_then(|s| s.parse().ok())
+                    .ok_or_else(|| Error::line(path, line_no, "'element' needs a name and a count"))?;
                 elements.push(Element {
                     name,
                     count,
@@ -151,11 +144,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
             "property" => {
                 let Some(el) = elements.last_mut() else {
-                    return Err(Error::line(
-                        path,
-                        line_no,
-                        "'property' before any 'element'",
-                    ));
+                    return Err(Error::line(path, line_no, "'property' before any 'element'"));
                 };
                 let t = w.next().unwrap_or("");
                 if t == "list" {
@@ -182,8 +171,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
         }
     }
-    let encoding =
-        encoding.ok_or_else(|| Error::format(path, "PLY header has no 'format' line"))?;
+    let encoding = encoding.ok_or_else(|| Error::format(path, "PLY header has no 'format' line"))?;
     Ok(Header {
         encoding,
         elements,
@@ -198,10 +186,7 @@ fn parse_las_comment(v: &[&str]) -> Option<LasLayout> {
         return None;
     }
     let (maj, min) = v[0].split_once('.')?;
-    let nums: Vec<f64> = v[2..]
-        .iter()
-        .map(|s| s.parse().ok())
-        .collect::<Option<_>>()?;
+    let nums: Vec<f64> = v[2..].iter().map(|s| s.parse().ok()).collect::<Option<_>>()?;
     Some(LasLayout {
         version: (maj.parse().ok()?, min.parse().ok()?),
         point_format: v[1].parse().ok()?,
@@ -322,9 +307,7 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 names.push(name.clone());
                 types.push(*ty);
             }
-            Prop::List { .. } => {
-                return Err(Error::unsupported(path, "list properties on vertices"))
-            }
+            Prop::List { .. } => return Err(Error::unsupported(path, "list properties on vertices")),
         }
     }
     let n = el.count;
@@ -410,15 +393,17 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
             Some(lines) => {
                 let raw = loop {
                     let Some(l) = lines.next() else {
-                        return Err(Error::format(path, format!("truncated: the header promises {n} vertices, the file ends after {i}")));
+                        return Err(Error::format(
+                            path,
+                            format!("truncated: the header promises {n} vertices, the file ends after {i}"),
+                        ));
                     };
                     line += 1;
                     if !l.iter().all(|b| b.is_ascii_whitespace()) {
                         break l;
                     }
                 };
-                let text = std::str::from_utf8(raw)
-                    .map_err(|_| Error::line(path, line, "not UTF-8 text"))?;
+                let text = std::str::from_utf8(raw).map_err(|_| Error::line(path, line, "not UTF-8 text"))?;
                 let mut k = 0;
                 for tok in text.split_ascii_whitespace() {
                     if k == values.len() {
@@ -518,10 +503,7 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
 impl Header {
     /// The line number of the header's last line (for messages about ascii bodies).
     fn body_start_line(&self, data: &[u8]) -> u64 {
-        data[..self.body_start]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count() as u64
+        data[..self.body_start].iter().filter(|&&b| b == b'\n').count() as u64
     }
 }
 
@@ -536,10 +518,7 @@ fn skip_element(
     if enc == Encoding::Ascii {
         for _ in 0..el.count {
             let Some(nl) = data[*pos..].iter().position(|&b| b == b'\n') else {
-                return Err(Error::format(
-                    path,
-                    format!("truncated in element '{}'", el.name),
-                ));
+                return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
             };
             *pos += nl + 1;
             *line += 1;
@@ -552,10 +531,7 @@ fn skip_element(
                 Prop::Scalar { ty, .. } => ty.size(),
                 Prop::List { count, item } => {
                     if *pos + count.size() > data.len() {
-                        return Err(Error::format(
-                            path,
-                            format!("truncated in element '{}'", el.name),
-                        ));
+                        return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
                     }
                     let c = read_value(&data[*pos..], *count, enc) as usize;
                     count.size() + c * item.size()
@@ -563,10 +539,7 @@ fn skip_element(
             };
             *pos += size;
             if *pos > data.len() {
-                return Err(Error::format(
-                    path,
-                    format!("truncated in element '{}'", el.name),
-                ));
+                return Err(Error::format(path, format!("truncated in element '{}'", el.name)));
             }
         }
     }
@@ -629,24 +602,14 @@ pub fn write(
         ScalarType::F32,
         &mut props,
     );
-    opt(
-        "user_data",
-        cloud.user_data.is_some(),
-        ScalarType::U8,
-        &mut props,
-    );
+    opt("user_data", cloud.user_data.is_some(), ScalarType::U8, &mut props);
     opt(
         "point_source_id",
         cloud.point_source_id.is_some(),
         ScalarType::U16,
         &mut props,
     );
-    opt(
-        "gps_time",
-        cloud.gps_time.is_some(),
-        ScalarType::F64,
-        &mut props,
-    );
+    opt("gps_time", cloud.gps_time.is_some(), ScalarType::F64, &mut props);
     for c in ["red", "green", "blue"] {
         opt(c, cloud.rgb.is_some(), ScalarType::U16, &mut props);
     }
@@ -834,10 +797,7 @@ mod tests {
     fn absurd_vertex_count_is_refused() {
         let f = write_tmp(b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0");
         let e = read(f.path(), &NoProgress).unwrap_err().to_string();
-        assert!(
-            e.contains("truncated") && e.contains("1000000000000"),
-            "{e}"
-        );
+        assert!(e.contains("truncated") && e.contains("1000000000000"), "{e}");
     }
 
     #[test]

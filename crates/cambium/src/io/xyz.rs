@@ -103,11 +103,7 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
         });
     }
     let text = std::str::from_utf8(&data).map_err(|e| {
-        let line = data[..e.valid_up_to()]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count()
-            + 1;
+        let line = data[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
         Error::line(path, line as u64, "not UTF-8 text")
     })?;
     // First meaningful line: header or data.
@@ -185,11 +181,7 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     } else {
         first_start
     };
-    let body_first_line = if is_header {
-        first_line + 1
-    } else {
-        first_line
-    };
+    let body_first_line = if is_header { first_line + 1 } else { first_line };
     let body = &text[body_start.min(text.len())..];
 
     // Blocks of whole lines, parsed in parallel, each knowing its first line number.
@@ -226,10 +218,7 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
                         return Err(Error::line(
                             path,
                             ln,
-                            format!(
-                                "more than the {ncols} fields of the header ({})",
-                                names.join(",")
-                            ),
+                            format!("more than the {ncols} fields of the header ({})", names.join(",")),
                         ));
                     }
                     if cols[k] != Col::Skip {
@@ -304,11 +293,7 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     if rgb.iter().any(Option::is_some) {
         let n = cloud.len();
         // 8-bit colour (all values ≤ 255) is scaled to LAS's 16 bits.
-        let max = rgb
-            .iter()
-            .flatten()
-            .flatten()
-            .fold(0.0f64, |m, &v| m.max(v));
+        let max = rgb.iter().flatten().flatten().fold(0.0f64, |m, &v| m.max(v));
         let f = if max <= 255.0 { 257.0 } else { 1.0 };
         let get = |c: &Option<Vec<f64>>, i: usize| c.as_ref().map_or(0, |v| (v[i] * f) as u16);
         cloud.rgb = Some(
@@ -353,10 +338,10 @@ pub fn write(
     }
     writeln!(w, "{}", names.join(&d.to_string())).map_err(ioe)?;
     // Coordinates with as many decimals as the source's LAS scale holds, else exactly.
-    let decimals: Option<[usize; 3]> = cloud.las.as_ref().map(|l| {
-        l.scale
-            .map(|s| (-s.log10()).ceil().clamp(0.0, 12.0) as usize)
-    });
+    let decimals: Option<[usize; 3]> = cloud
+        .las
+        .as_ref()
+        .map(|l| l.scale.map(|s| (-s.log10()).ceil().clamp(0.0, 12.0) as usize));
     let n = cloud.len();
     progress.start(n as u64, "writing");
     let mut line = String::with_capacity(256);
@@ -442,12 +427,7 @@ mod tests {
         assert_eq!(c.rgb.unwrap()[0], [65535, 128 * 257, 0]);
         let f = tmp("10;20;30;7\n");
         let o = TextOptions {
-            columns: Some(vec![
-                "y".into(),
-                "x".into(),
-                "z".into(),
-                "classification".into(),
-            ]),
+            columns: Some(vec!["y".into(), "x".into(), "z".into(), "classification".into()]),
             delimiter: None,
         };
         let c = read(f.path(), &o, &NoProgress).unwrap();
