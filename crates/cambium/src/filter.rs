@@ -23,20 +23,21 @@ impl CropBox {
                     .map_err(|_| format!("'{t}' is not a number"))
             })
             .collect::<Result<_, _>>()?;
-        let b =
-            match v.len() {
-                4 => CropBox {
-                    min: [v[0], v[1], f64::NEG_INFINITY],
-                    max: [v[2], v[3], f64::INFINITY],
-                },
-                6 => CropBox {
-                    min: [v[0], v[1], v[2]],
-                    max: [v[3], v[4], v[5]],
-                },
-                n => return Err(format!(
+        let b = match v.len() {
+            4 => CropBox {
+                min: [v[0], v[1], f64::NEG_INFINITY],
+                max: [v[2], v[3], f64::INFINITY],
+            },
+            6 => CropBox {
+                min: [v[0], v[1], v[2]],
+                max: [v[3], v[4], v[5]],
+            },
+            n => {
+                return Err(format!(
                     "expected 4 values (xmin,ymin,xmax,ymax) or 6 (xmin,ymin,zmin,xmax,ymax,zmax), got {n}"
-                )),
-            };
+                ))
+            }
+        };
         if (0..3).any(|k| b.min[k] > b.max[k]) {
             return Err("a minimum is larger than its maximum".into());
         }
