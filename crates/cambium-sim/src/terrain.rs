@@ -69,7 +69,7 @@ impl Terrain {
                     k * dir.cos(),
                     k * dir.sin(),
                     amp / (n as f64).sqrt(),
-                    rng.random::<f64>() * 6.283,
+                    rng.random::<f64>() * std::f64::consts::TAU,
                 ));
             }
         };
