@@ -31,6 +31,7 @@ struct Cli {
 enum Cmd {
     Info(cmd::info::Args),
     Convert(cmd::convert::Args),
+    Simulate(cmd::simulate::Args),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +57,7 @@ fn main() -> ExitCode {
     let result = match cli.cmd {
         Cmd::Info(a) => cmd::info::run(a, &ctx),
         Cmd::Convert(a) => cmd::convert::run(a, &ctx),
+        Cmd::Simulate(a) => cmd::simulate::run(a, &ctx),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -165,6 +165,91 @@ impl Frustum {
     }
 }
 
+/// Frusta stacked along one straight axis (a stem): a ray is first tested against the stack's
+/// bounding cylinder, then only against the few segments its axial span crosses.
+#[derive(Clone, Debug)]
+pub struct Stack {
+    bound: Frustum,
+    /// Axial start of each segment (relative to `bound.c0`), increasing.
+    starts: Vec<f64>,
+    segments: Vec<Frustum>,
+}
+
+impl Stack {
+    /// Segments must share one axis (same `w`) and be given bottom to top.
+    pub fn new(segments: Vec<Frustum>) -> Stack {
+        assert!(!segments.is_empty());
+        let first = segments[0];
+        let last = segments[segments.len() - 1];
+        let top = at(last.c0, last.w, last.len);
+        let r = segments.iter().fold(0.0f64, |m, s| m.max(s.a0).max(s.a1)) * 1.0001;
+        let bound = Frustum::new(first.c0, top, r, r, 1.0, 0.0);
+        let starts = segments
+            .iter()
+            .map(|s| dot(sub(s.c0, first.c0), bound.w))
+            .collect();
+        Stack {
+            bound,
+            starts,
+            segments,
+        }
+    }
+
+    pub fn segments(&self) -> &[Frustum] {
+        &self.segments
+    }
+
+    pub fn aabb(&self) -> (V3, V3) {
+        self.bound.aabb()
+    }
+
+    pub fn intersect(&self, o: V3, d: V3, t_min: f64) -> Option<(f64, V3, usize)> {
+        let b = &self.bound;
+        let rel = sub(o, b.c0);
+        let (ou, ov, ow) = (dot(rel, b.u), dot(rel, b.v), dot(rel, b.w));
+        let (du, dv, dw) = (dot(d, b.u), dot(d, b.v), dot(d, b.w));
+        let r = b.a0;
+        // Interval of t inside the infinite bounding cylinder.
+        let qa = du * du + dv * dv;
+        let (ta, tb) = if qa < 1e-18 {
+            if ou * ou + ov * ov > r * r {
+                return None;
+            }
+            (t_min, f64::INFINITY)
+        } else {
+            let [t0, t1] = solve_quadratic(qa, 2.0 * (ou * du + ov * dv), ou * ou + ov * ov - r * r)?;
+            (t0.max(t_min), t1)
+        };
+        if tb <= ta {
+            return None;
+        }
+        let (w0, w1) = if tb.is_finite() {
+            let (x, y) = (ow + ta * dw, ow + tb * dw);
+            (x.min(y), x.max(y))
+        } else if dw > 0.0 {
+            (ow + ta * dw, f64::INFINITY)
+        } else {
+            (f64::NEG_INFINITY, ow + ta * dw)
+        };
+        if w1 < 0.0 || w0 > b.len {
+            return None;
+        }
+        let first = self.starts.partition_point(|&s| s <= w0).saturating_sub(1);
+        let mut best: Option<(f64, V3, usize)> = None;
+        for k in first..self.segments.len() {
+            if self.starts[k] > w1 {
+                break;
+            }
+            if let Some((t, n)) = self.segments[k].intersect(o, d, t_min) {
+                if best.is_none_or(|(bt, _, _)| t < bt) {
+                    best = Some((t, n, k));
+                }
+            }
+        }
+        best
+    }
+}
+
 /// Roots of `a t² + b t + c = 0` in increasing order (a degenerate linear equation gives one).
 pub fn solve_quadratic(a: f64, b: f64, c: f64) -> Option<[f64; 2]> {
     if a.abs() < 1e-14 {

@@ -5,7 +5,14 @@
 //! for foliage, a height-field terrain) and sensors cast real rays against them, with
 //! occlusion. Every random choice comes from the seed.
 
+pub mod forest;
 pub mod geom;
+pub mod orchard;
+pub mod parkland;
+pub mod path;
 pub mod rng;
+pub mod run;
 pub mod scene;
+pub mod sensor;
 pub mod terrain;
+pub mod trees;

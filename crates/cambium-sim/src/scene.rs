@@ -5,7 +5,7 @@
 //! volumes stop a ray after an exponential free path, drawn from a hash of (ray, volume, pass), so
 //! results do not depend on the order of tests or on threads.
 
-use crate::geom::{at, Frustum, VolumeShape, V3};
+use crate::geom::{at, Frustum, Stack, VolumeShape, V3};
 use crate::rng::unit_f64;
 
 /// What a point is: the truth class written to the LAS classification.
@@ -81,10 +81,40 @@ impl Motion {
     }
 }
 
+/// The shape of an opaque primitive.
+#[derive(Clone, Debug)]
+pub enum SolidShape {
+    Frustum(Frustum),
+    Stack(Stack),
+}
+
+impl SolidShape {
+    fn aabb(&self) -> (V3, V3) {
+        match self {
+            SolidShape::Frustum(f) => f.aabb(),
+            SolidShape::Stack(s) => s.aabb(),
+        }
+    }
+
+    /// Hit distance, normal and the part's diameter at the hit.
+    fn intersect(&self, o: V3, d: V3, t_min: f64) -> Option<(f64, V3, f64)> {
+        match self {
+            SolidShape::Frustum(f) => {
+                let (t, n) = f.intersect(o, d, t_min)?;
+                Some((t, n, f.diameter_at(at(o, d, t))))
+            }
+            SolidShape::Stack(s) => {
+                let (t, n, k) = s.intersect(o, d, t_min)?;
+                Some((t, n, s.segments()[k].diameter_at(at(o, d, t))))
+            }
+        }
+    }
+}
+
 /// An opaque primitive.
 #[derive(Clone, Debug)]
 pub struct Solid {
-    pub shape: Frustum,
+    pub shape: SolidShape,
     pub class: Class,
     /// Tree (or object) id, 0 for none.
     pub object: u32,
@@ -311,11 +341,10 @@ impl Scene {
                 Some(m) => crate::geom::sub(ray.o, m.offset(ray.time)),
                 None => ray.o,
             };
-            let (t, n) = s.shape.intersect(o, ray.d, t_min)?;
+            let (t, n, diameter) = s.shape.intersect(o, ray.d, t_min)?;
             if t >= t_max {
                 return None;
             }
-            let p_local = at(o, ray.d, t);
             Some(Hit {
                 t,
                 point: at(ray.o, ray.d, t),
@@ -323,7 +352,7 @@ impl Scene {
                 class: s.class,
                 object: s.object,
                 part: s.part,
-                diameter: s.shape.diameter_at(p_local),
+                diameter,
                 reflectance: s.reflectance,
                 porous: false,
             })
@@ -363,7 +392,7 @@ mod tests {
 
     fn pole(x: f64, y: f64, r: f64, id: u32) -> Solid {
         Solid {
-            shape: Frustum::new([x, y, -1.0], [x, y, 20.0], r, r, 1.0, 0.0),
+            shape: SolidShape::Frustum(Frustum::new([x, y, -1.0], [x, y, 20.0], r, r, 1.0, 0.0)),
             class: Class::Stem,
             object: id,
             part: 0,

@@ -2,6 +2,7 @@
 
 pub mod convert;
 pub mod info;
+pub mod simulate;
 
 /// What every subcommand is told about the session.
 pub struct Ctx {
