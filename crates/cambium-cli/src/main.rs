@@ -32,6 +32,7 @@ enum Cmd {
     Info(cmd::info::Args),
     Convert(cmd::convert::Args),
     Simulate(cmd::simulate::Args),
+    Demo(cmd::demo::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +59,7 @@ fn main() -> ExitCode {
         Cmd::Info(a) => cmd::info::run(a, &ctx),
         Cmd::Convert(a) => cmd::convert::run(a, &ctx),
         Cmd::Simulate(a) => cmd::simulate::run(a, &ctx),
+        Cmd::Demo(a) => cmd::demo::run(a, &ctx),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,6 +7,7 @@
 
 pub mod cloud;
 pub mod filter;
+pub mod fit;
 pub mod index;
 pub mod info;
 pub mod io;

@@ -66,8 +66,8 @@ pub fn scan(scene: &Scene, p: &AlsParams, xy_min: [f64; 2], xy_max: [f64; 2], se
     let swath = 2.0 * p.altitude_m * half.tan();
     let spacing = swath * (1.0 - p.overlap);
     let n_lines = (((xy_max[1] - xy_min[1]) / spacing).ceil() as usize).max(1);
-    // Each line carries density × spacing / swath... the lines' union gives the target density.
-    let per_line = p.pulse_density_per_m2 * spacing;
+    // A ground point lies under swath / spacing lines: each line carries its share.
+    let per_line = p.pulse_density_per_m2 * spacing / swath;
     let step = 1.0 / per_line.sqrt();
     let across_n = (swath / step).ceil() as usize;
     let along_n = ((xy_max[0] - xy_min[0] + swath) / step).ceil() as usize;

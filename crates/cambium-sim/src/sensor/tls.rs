@@ -14,7 +14,7 @@ pub struct TlsParams {
     /// Scan positions (x, y) in scene coordinates; the scanner stands `height_m` above the ground.
     pub positions: Vec<[f64; 2]>,
     pub height_m: f64,
-    /// Angular step in azimuth and zenith (degrees). 0.08° gives ~5 M points on 0.25 ha.
+    /// Angular step in azimuth and zenith (degrees). 0.1° gives ~5 M points on 0.25 ha.
     pub step_deg: f64,
     /// Zenith range (0 = straight up; 150 looks 60° below the horizon).
     pub zenith_min_deg: f64,
@@ -32,7 +32,7 @@ impl Default for TlsParams {
         TlsParams {
             positions: vec![[0.0, 0.0]],
             height_m: 1.5,
-            step_deg: 0.08,
+            step_deg: 0.1,
             zenith_min_deg: 0.0,
             zenith_max_deg: 150.0,
             range_noise_m: 0.002,

@@ -1,0 +1,520 @@
+//! Circle fitting: `fit_circle(&points, &Strategy)`.
+//!
+//! Algebraic fits (Kåsa 1976, Pratt 1987, Taubin 1991, in Chernov's Newton-on-the-characteristic-
+//! polynomial form, "Circular and linear regression", 2010) are fast and exact on exact data but
+//! biased on arcs and unstable on short ones. The geometric fit minimises the sum of squared
+//! orthogonal distances by Levenberg–Marquardt, started from Pratt. RANSAC (Fischler & Bolles
+//! 1981) draws three-point circles, keeps the one with most inliers and refits geometrically on
+//! them: what a slice with branch points or a partial arc needs.
+//!
+//! All fits work in a frame centred on the points' mean, so UTM-sized coordinates lose nothing.
+
+use crate::fit::FitError;
+
+/// A fitted circle with its quality.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Circle {
+    pub x: f64,
+    pub y: f64,
+    pub r: f64,
+    /// Root mean square of the orthogonal residuals |p - c| - r (m), over the points used.
+    pub rmse: f64,
+    /// Points used (inliers for RANSAC).
+    pub n: usize,
+    /// Circular standard deviation of the points' angles about the centre (radians):
+    /// 0 for points all at one angle, large (> 1.5) for a full ring.
+    pub circular_sd: f64,
+    /// Fraction of 10° sectors around the centre that hold a point.
+    pub arc_coverage: f64,
+    /// R² of the algebraic model x² + y² = 2ax + 2by + c on the points used.
+    pub r2: f64,
+}
+
+impl Circle {
+    pub fn diameter(&self) -> f64 {
+        2.0 * self.r
+    }
+}
+
+/// Which fit.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "method", rename_all = "snake_case")]
+pub enum CircleFit {
+    Kasa,
+    Pratt,
+    Taubin,
+    /// Orthogonal least squares by Levenberg–Marquardt from the Pratt fit.
+    Geometric,
+    Ransac(Ransac),
+}
+
+/// RANSAC settings. Defaults: inlier band of 1.5 cm (3–5 × TLS range noise and bark roughness),
+/// 300 draws (a 95 % chance of one all-inlier triple at 35 % inliers is ~70 draws).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Ransac {
+    pub threshold: f64,
+    pub iterations: usize,
+    pub seed: u64,
+    /// Radius limits of accepted candidates (m).
+    pub min_r: f64,
+    pub max_r: f64,
+}
+
+impl Default for Ransac {
+    fn default() -> Self {
+        Ransac {
+            threshold: 0.015,
+            iterations: 300,
+            seed: 1,
+            min_r: 0.01,
+            max_r: 2.0,
+        }
+    }
+}
+
+/// Moments of centred points.
+struct Moments {
+    mx: f64,
+    my: f64,
+    xx: f64,
+    yy: f64,
+    xy: f64,
+    xz: f64,
+    yz: f64,
+    zz: f64,
+}
+
+fn moments(p: &[[f64; 2]]) -> Moments {
+    let n = p.len() as f64;
+    let mx = p.iter().map(|q| q[0]).sum::<f64>() / n;
+    let my = p.iter().map(|q| q[1]).sum::<f64>() / n;
+    let mut m = Moments {
+        mx,
+        my,
+        xx: 0.0,
+        yy: 0.0,
+        xy: 0.0,
+        xz: 0.0,
+        yz: 0.0,
+        zz: 0.0,
+    };
+    for q in p {
+        let (x, y) = (q[0] - mx, q[1] - my);
+        let z = x * x + y * y;
+        m.xx += x * x;
+        m.yy += y * y;
+        m.xy += x * y;
+        m.xz += x * z;
+        m.yz += y * z;
+        m.zz += z * z;
+    }
+    m.xx /= n;
+    m.yy /= n;
+    m.xy /= n;
+    m.xz /= n;
+    m.yz /= n;
+    m.zz /= n;
+    m
+}
+
+fn check(p: &[[f64; 2]]) -> Result<(), FitError> {
+    if p.len() < 3 {
+        return Err(FitError::TooFewPoints {
+            got: p.len(),
+            need: 3,
+        });
+    }
+    if p.iter().any(|q| !(q[0].is_finite() && q[1].is_finite())) {
+        return Err(FitError::NonFinite);
+    }
+    Ok(())
+}
+
+/// Newton on the characteristic polynomial (Pratt: `taubin = false`).
+fn newton_fit(p: &[[f64; 2]], taubin: bool) -> Result<(f64, f64, f64), FitError> {
+    let m = moments(p);
+    let mz = m.xx + m.yy;
+    let cov_xy = m.xx * m.yy - m.xy * m.xy;
+    let (mxz2, myz2) = (m.xz * m.xz, m.yz * m.yz);
+    let a0 = mxz2 * m.yy + myz2 * m.xx - m.zz * cov_xy - 2.0 * m.xz * m.yz * m.xy + mz * mz * cov_xy;
+    let a1 = m.zz * mz + 4.0 * cov_xy * mz - mxz2 - myz2 - mz * mz * mz;
+    let (a2, a3) = if taubin {
+        (-3.0 * mz * mz - m.zz, 4.0 * mz)
+    } else {
+        (4.0 * cov_xy - 3.0 * mz * mz - m.zz, 0.0)
+    };
+    let poly = |x: f64| {
+        if taubin {
+            a0 + x * (a1 + x * (a2 + x * a3))
+        } else {
+            a0 + x * (a1 + x * (a2 + 4.0 * x * x))
+        }
+    };
+    let dpoly = |x: f64| {
+        if taubin {
+            a1 + x * (2.0 * a2 + 3.0 * a3 * x)
+        } else {
+            a1 + x * (2.0 * a2 + 16.0 * x * x)
+        }
+    };
+    let mut x = 0.0f64;
+    let mut y = f64::INFINITY;
+    for _ in 0..50 {
+        let y_old = y;
+        y = poly(x);
+        if y.abs() > y_old.abs() {
+            x = 0.0;
+            break;
+        }
+        let dy = dpoly(x);
+        if dy == 0.0 {
+            break;
+        }
+        let x_old = x;
+        x = x_old - y / dy;
+        if ((x - x_old) / x).abs() < 1e-12 {
+            break;
+        }
+    }
+    if x < 0.0 || !x.is_finite() {
+        x = 0.0;
+    }
+    let det = x * x - x * mz + cov_xy;
+    if det.abs() < 1e-300 {
+        return Err(FitError::Degenerate("the points are collinear".into()));
+    }
+    let cx = (m.xz * (m.yy - x) - m.yz * m.xy) / det / 2.0;
+    let cy = (m.yz * (m.xx - x) - m.xz * m.xy) / det / 2.0;
+    let r2 = cx * cx + cy * cy + mz + if taubin { 0.0 } else { 2.0 * x };
+    if !(r2 > 0.0) || !cx.is_finite() || !cy.is_finite() {
+        return Err(FitError::Degenerate("no circle fits these points".into()));
+    }
+    Ok((cx + m.mx, cy + m.my, r2.sqrt()))
+}
+
+/// Kåsa: linear least squares of x² + y² + D x + E y + F = 0.
+fn kasa(p: &[[f64; 2]]) -> Result<(f64, f64, f64), FitError> {
+    let m = moments(p);
+    // Centred: the normal equations decouple F: [xx xy; xy yy] [a; b] = [xz; yz] / 2.
+    let det = m.xx * m.yy - m.xy * m.xy;
+    if det.abs() < 1e-30 * (m.xx + m.yy).powi(2).max(1e-300) {
+        return Err(FitError::Degenerate("the points are collinear".into()));
+    }
+    let a = 0.5 * (m.xz * m.yy - m.yz * m.xy) / det;
+    let b = 0.5 * (m.yz * m.xx - m.xz * m.xy) / det;
+    let r2 = a * a + b * b + m.xx + m.yy;
+    Ok((a + m.mx, b + m.my, r2.sqrt()))
+}
+
+/// Orthogonal least squares by Levenberg–Marquardt from a start.
+pub fn geometric_refine(p: &[[f64; 2]], start: (f64, f64, f64)) -> Result<(f64, f64, f64), FitError> {
+    let m = moments(p);
+    let (mut a, mut b, mut r) = (start.0 - m.mx, start.1 - m.my, start.2);
+    let pts: Vec<[f64; 2]> = p.iter().map(|q| [q[0] - m.mx, q[1] - m.my]).collect();
+    let cost = |a: f64, b: f64, r: f64| {
+        pts.iter()
+            .map(|q| ((q[0] - a).hypot(q[1] - b) - r).powi(2))
+            .sum::<f64>()
+    };
+    let mut lambda = 1e-3;
+    let mut c = cost(a, b, r);
+    for _ in 0..100 {
+        // J^T J and J^T e for residual e_i = d_i - r, d_i = |q - c|.
+        let mut jtj = [[0.0f64; 3]; 3];
+        let mut jte = [0.0f64; 3];
+        for q in &pts {
+            let (dx, dy) = (q[0] - a, q[1] - b);
+            let d = dx.hypot(dy).max(1e-12);
+            let j = [-dx / d, -dy / d, -1.0];
+            let e = d - r;
+            for i in 0..3 {
+                jte[i] += j[i] * e;
+                for k in 0..3 {
+                    jtj[i][k] += j[i] * j[k];
+                }
+            }
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut aug = jtj;
+            for i in 0..3 {
+                aug[i][i] *= 1.0 + lambda;
+                aug[i][i] += 1e-15;
+            }
+            let Some(step) = solve3(aug, [-jte[0], -jte[1], -jte[2]]) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let (na, nb, nr) = (a + step[0], b + step[1], r + step[2]);
+            let nc = cost(na, nb, nr);
+            if nc < c {
+                let rel = (c - nc) / c.max(1e-300);
+                a = na;
+                b = nb;
+                r = nr;
+                c = nc;
+                lambda = (lambda * 0.3).max(1e-12);
+                improved = rel > 1e-14;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    if !(r > 0.0) || !a.is_finite() || !b.is_finite() {
+        return Err(FitError::Degenerate("the geometric fit diverged".into()));
+    }
+    Ok((a + m.mx, b + m.my, r))
+}
+
+fn solve3(m: [[f64; 3]; 3], v: [f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&m);
+    if d.abs() < 1e-300 || !d.is_finite() {
+        return None;
+    }
+    let mut out = [0.0; 3];
+    for c in 0..3 {
+        let mut mc = m;
+        for r in 0..3 {
+            mc[r][c] = v[r];
+        }
+        out[c] = det(&mc) / d;
+    }
+    Some(out)
+}
+
+/// The circle through three points, if they are not collinear.
+pub fn circle_through(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> Option<(f64, f64, f64)> {
+    let (bx, by) = (b[0] - a[0], b[1] - a[1]);
+    let (cx, cy) = (c[0] - a[0], c[1] - a[1]);
+    let d = 2.0 * (bx * cy - by * cx);
+    if d.abs() < 1e-14 {
+        return None;
+    }
+    let (b2, c2) = (bx * bx + by * by, cx * cx + cy * cy);
+    let ux = (cy * b2 - by * c2) / d;
+    let uy = (bx * c2 - cx * b2) / d;
+    Some((ux + a[0], uy + a[1], ux.hypot(uy)))
+}
+
+fn ransac(p: &[[f64; 2]], s: &Ransac) -> Result<((f64, f64, f64), Vec<[f64; 2]>), FitError> {
+    let n = p.len();
+    let mut state = s.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut next = |k: usize| {
+        // xorshift64*: a cheap deterministic stream.
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        ((state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 33) as usize) % k
+    };
+    let mut best: Option<((f64, f64, f64), usize, f64)> = None;
+    for _ in 0..s.iterations {
+        let (i, j, k) = (next(n), next(n), next(n));
+        if i == j || j == k || i == k {
+            continue;
+        }
+        let Some(c) = circle_through(p[i], p[j], p[k]) else {
+            continue;
+        };
+        if c.2 < s.min_r || c.2 > s.max_r {
+            continue;
+        }
+        let mut count = 0;
+        let mut err = 0.0;
+        for q in p {
+            let e = ((q[0] - c.0).hypot(q[1] - c.1) - c.2).abs();
+            if e <= s.threshold {
+                count += 1;
+                err += e * e;
+            }
+        }
+        if best.is_none_or(|(_, bc, be)| count > bc || (count == bc && err < be)) {
+            best = Some((c, count, err));
+        }
+    }
+    let Some((c, count, _)) = best else {
+        return Err(FitError::Degenerate(
+            "RANSAC found no circle within the radius limits".into(),
+        ));
+    };
+    if count < 3 {
+        return Err(FitError::TooFewPoints { got: count, need: 3 });
+    }
+    // Refit on the inliers, re-select inliers of the refined circle once, refit again.
+    let mut circle = c;
+    let mut inliers: Vec<[f64; 2]> = Vec::new();
+    for _ in 0..2 {
+        inliers = p
+            .iter()
+            .copied()
+            .filter(|q| ((q[0] - circle.0).hypot(q[1] - circle.1) - circle.2).abs() <= s.threshold)
+            .collect();
+        if inliers.len() < 3 {
+            break;
+        }
+        circle = geometric_refine(&inliers, circle).unwrap_or(circle);
+    }
+    Ok((circle, inliers))
+}
+
+/// Fits a circle to 2D points with the chosen strategy.
+pub fn fit_circle(points: &[[f64; 2]], how: &CircleFit) -> Result<Circle, FitError> {
+    check(points)?;
+    let (c, used): ((f64, f64, f64), std::borrow::Cow<'_, [[f64; 2]]>) = match how {
+        CircleFit::Kasa => (kasa(points)?, points.into()),
+        CircleFit::Pratt => (newton_fit(points, false)?, points.into()),
+        CircleFit::Taubin => (newton_fit(points, true)?, points.into()),
+        CircleFit::Geometric => {
+            let start = newton_fit(points, false).or_else(|_| kasa(points))?;
+            (geometric_refine(points, start)?, points.into())
+        }
+        CircleFit::Ransac(s) => {
+            let (c, inl) = ransac(points, s)?;
+            (c, inl.into())
+        }
+    };
+    Ok(quality(&used, c))
+}
+
+/// Quality measures of a circle over the points.
+pub fn quality(p: &[[f64; 2]], (x, y, r): (f64, f64, f64)) -> Circle {
+    let n = p.len();
+    let mut se = 0.0;
+    let (mut sc, mut ss) = (0.0, 0.0);
+    let mut sectors = [false; 36];
+    for q in p {
+        let (dx, dy) = (q[0] - x, q[1] - y);
+        let d = dx.hypot(dy);
+        se += (d - r).powi(2);
+        let a = dy.atan2(dx);
+        sc += a.cos();
+        ss += a.sin();
+        let k = (((a + std::f64::consts::PI) / std::f64::consts::TAU * 36.0) as usize).min(35);
+        sectors[k] = true;
+    }
+    let rbar = (sc.hypot(ss) / n.max(1) as f64).clamp(1e-300, 1.0);
+    // R² of the algebraic regression z = 2ax + 2by + c, in the points' centred frame.
+    let m = moments(p);
+    let (a, b) = (x - m.mx, y - m.my);
+    let c0 = r * r - a * a - b * b;
+    let zs: Vec<f64> = p
+        .iter()
+        .map(|q| (q[0] - m.mx).powi(2) + (q[1] - m.my).powi(2))
+        .collect();
+    let zbar = zs.iter().sum::<f64>() / n.max(1) as f64;
+    let (mut ss_res, mut ss_tot) = (0.0, 0.0);
+    for (q, z) in p.iter().zip(&zs) {
+        let pred = 2.0 * a * (q[0] - m.mx) + 2.0 * b * (q[1] - m.my) + c0;
+        ss_res += (z - pred).powi(2);
+        ss_tot += (z - zbar).powi(2);
+    }
+    Circle {
+        x,
+        y,
+        r,
+        rmse: (se / n.max(1) as f64).sqrt(),
+        n,
+        circular_sd: (-2.0 * rbar.ln()).sqrt(),
+        arc_coverage: sectors.iter().filter(|&&s| s).count() as f64 / 36.0,
+        r2: if ss_tot > 0.0 { 1.0 - ss_res / ss_tot } else { 0.0 },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn arc(cx: f64, cy: f64, r: f64, a0: f64, a1: f64, n: usize, noise: f64) -> Vec<[f64; 2]> {
+        let mut s = 12345u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        (0..n)
+            .map(|i| {
+                let a = a0 + (a1 - a0) * i as f64 / (n - 1) as f64;
+                let rr = r + noise * rnd();
+                [cx + rr * a.cos(), cy + rr * a.sin()]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn exact_circle_all_methods() {
+        let p = arc(500_000.0, 5_000_000.0, 0.2, 0.0, 6.2, 100, 0.0);
+        for how in [
+            CircleFit::Kasa,
+            CircleFit::Pratt,
+            CircleFit::Taubin,
+            CircleFit::Geometric,
+            CircleFit::Ransac(Ransac::default()),
+        ] {
+            let c = fit_circle(&p, &how).unwrap();
+            assert!((c.r - 0.2).abs() < 1e-6, "{how:?}: {}", c.r);
+            assert!(
+                (c.x - 500_000.0).abs() < 1e-6 && (c.y - 5_000_000.0).abs() < 1e-6,
+                "{how:?}"
+            );
+            assert!(c.rmse < 1e-6 && c.r2 > 0.999 && c.circular_sd > 2.0 && c.arc_coverage > 0.95);
+        }
+    }
+
+    #[test]
+    fn half_arc_with_noise_geometric_is_unbiased() {
+        let p = arc(1.0, 2.0, 0.15, 0.0, 3.1, 400, 0.006);
+        let g = fit_circle(&p, &CircleFit::Geometric).unwrap();
+        assert!((g.r - 0.15).abs() < 0.002, "{}", g.r);
+        assert!(g.arc_coverage > 0.45 && g.arc_coverage < 0.56);
+    }
+
+    #[test]
+    fn ransac_ignores_outliers() {
+        let mut p = arc(0.0, 0.0, 0.3, 0.0, 4.0, 200, 0.004);
+        for i in 0..80 {
+            p.push([0.5 + i as f64 * 0.01, 0.1 + (i % 5) as f64 * 0.03]);
+        }
+        let c = fit_circle(&p, &CircleFit::Ransac(Ransac::default())).unwrap();
+        assert!((c.r - 0.3).abs() < 0.005, "{}", c.r);
+        assert!(c.n >= 190 && c.n <= 205);
+    }
+
+    #[test]
+    fn degenerate_inputs() {
+        assert!(matches!(
+            fit_circle(&[[0.0, 0.0], [1.0, 1.0]], &CircleFit::Pratt),
+            Err(FitError::TooFewPoints { .. })
+        ));
+        let line: Vec<[f64; 2]> = (0..10).map(|i| [i as f64, 2.0 * i as f64]).collect();
+        for how in [
+            CircleFit::Kasa,
+            CircleFit::Pratt,
+            CircleFit::Geometric,
+            CircleFit::Ransac(Ransac::default()),
+        ] {
+            let r = fit_circle(&line, &how);
+            assert!(r.is_err() || r.unwrap().r > 1e3, "{how:?}");
+        }
+        assert!(matches!(
+            fit_circle(&[[0.0, 0.0], [1.0, f64::NAN], [0.0, 1.0]], &CircleFit::Pratt),
+            Err(FitError::NonFinite)
+        ));
+        let same = vec![[1.0, 1.0]; 10];
+        assert!(fit_circle(&same, &CircleFit::Pratt).is_err());
+    }
+
+    #[test]
+    fn through_three_points() {
+        let (x, y, r) = circle_through([1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]).unwrap();
+        assert!(x.abs() < 1e-12 && y.abs() < 1e-12 && (r - 1.0).abs() < 1e-12);
+        assert!(circle_through([0.0, 0.0], [1.0, 1.0], [2.0, 2.0]).is_none());
+    }
+}
