@@ -31,6 +31,9 @@ struct Cli {
 enum Cmd {
     Info(cmd::info::Args),
     Convert(cmd::convert::Args),
+    Ground(cmd::ground::GroundArgs),
+    Dtm(cmd::ground::DtmArgs),
+    Normalize(cmd::ground::NormalizeArgs),
     Simulate(cmd::simulate::Args),
     Demo(cmd::demo::Args),
 }
@@ -58,6 +61,9 @@ fn main() -> ExitCode {
     let result = match cli.cmd {
         Cmd::Info(a) => cmd::info::run(a, &ctx),
         Cmd::Convert(a) => cmd::convert::run(a, &ctx),
+        Cmd::Ground(a) => cmd::ground::run_ground(a, &ctx),
+        Cmd::Dtm(a) => cmd::ground::run_dtm(a, &ctx),
+        Cmd::Normalize(a) => cmd::ground::run_normalize(a, &ctx),
         Cmd::Simulate(a) => cmd::simulate::run(a, &ctx),
         Cmd::Demo(a) => cmd::demo::run(a, &ctx),
     };

@@ -11,5 +11,7 @@ pub mod fit;
 pub mod index;
 pub mod info;
 pub mod io;
+pub mod raster;
+pub mod terrain;
 
 pub use cloud::{Bounds, Crs, ExtraColumn, PointCloud, ScalarType};

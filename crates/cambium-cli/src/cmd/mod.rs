@@ -2,6 +2,7 @@
 
 pub mod convert;
 pub mod demo;
+pub mod ground;
 pub mod info;
 pub mod simulate;
 

@@ -1,0 +1,182 @@
+//! `cambium ground`, `cambium dtm`, `cambium normalize`: terrain from a raw cloud.
+
+use super::{Ctx, InputArgs};
+use anyhow::Context;
+use cambium::terrain::{self, Csf, Ground, Tin};
+use std::path::PathBuf;
+
+/// Cloth Simulation Filter settings (Zhang et al. 2016); defaults are lidR's csf().
+#[derive(clap::Args, Debug, Clone)]
+pub struct CsfArgs {
+    /// Cloth resolution (m): the spacing of the cloth's particles.
+    #[arg(long, default_value_t = 0.5)]
+    pub cloth_resolution: f64,
+    /// 1 for steep slopes, 2 for relief, 3 for flat terrain.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3))]
+    pub rigidness: u32,
+    #[arg(long, default_value_t = 0.65)]
+    pub time_step: f64,
+    /// Points within this distance of the cloth are ground (m).
+    #[arg(long, default_value_t = 0.5)]
+    pub class_threshold: f64,
+    #[arg(long, default_value_t = 500)]
+    pub iterations: usize,
+    /// Post-process steep slopes (let loose cloth snap to nearby ground).
+    #[arg(long)]
+    pub slope_smooth: bool,
+    /// Collide the cloth with the lowest point of each cell instead of the nearest one (better
+    /// for dense TLS/MLS clouds; `nearest` is the paper's choice).
+    #[arg(long, default_value = "nearest", value_parser = ["nearest", "lowest"])]
+    pub collision: String,
+}
+
+impl CsfArgs {
+    pub fn strategy(&self) -> anyhow::Result<Ground> {
+        if !(self.cloth_resolution > 0.01 && self.cloth_resolution <= 100.0) {
+            anyhow::bail!(
+                "--cloth-resolution: expected 0.01 to 100 m, got {}",
+                self.cloth_resolution
+            );
+        }
+        if !(self.class_threshold > 0.0) || !(self.time_step > 0.0) {
+            anyhow::bail!("--class-threshold and --time-step must be positive");
+        }
+        Ok(Ground::Csf(Csf {
+            cloth_resolution: self.cloth_resolution,
+            rigidness: self.rigidness,
+            time_step: self.time_step,
+            class_threshold: self.class_threshold,
+            iterations: self.iterations,
+            slope_smooth: self.slope_smooth,
+            collision: if self.collision == "lowest" {
+                terrain::Collision::Lowest
+            } else {
+                terrain::Collision::Nearest
+            },
+        }))
+    }
+}
+
+/// Classify ground points (class 2; others become 1) with the Cloth Simulation Filter.
+///
+/// Assumes the cloud has ground below its vegetation; very sparse or very steep terrain may
+/// need a larger cloth resolution or rigidness 1 with --slope-smooth.
+#[derive(clap::Args, Debug)]
+pub struct GroundArgs {
+    pub input: PathBuf,
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub csf: CsfArgs,
+    #[command(flatten)]
+    pub io: InputArgs,
+}
+
+pub fn run_ground(a: GroundArgs, ctx: &Ctx) -> anyhow::Result<()> {
+    let how = a.csf.strategy()?;
+    cambium::io::check_writable(&a.output)?;
+    let bar = ctx.progress();
+    let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
+    let t = std::time::Instant::now();
+    let n = terrain::classify_ground(&mut cloud, &how);
+    ctx.say(format!(
+        "{} of {} points are ground ({:.1} s)",
+        n,
+        cloud.len(),
+        t.elapsed().as_secs_f64()
+    ));
+    cambium::io::write(&cloud, &a.output, &Default::default(), &bar)?;
+    Ok(())
+}
+
+/// Reads a cloud and returns it with its terrain: existing ground classes are used with
+/// --use-classes, else CSF classifies.
+pub fn terrain_of(cloud: &mut cambium::PointCloud, csf: &CsfArgs, use_classes: bool) -> anyhow::Result<Tin> {
+    let has_ground = cloud.classification.as_ref().is_some_and(|c| c.contains(&2));
+    if !(use_classes && has_ground) {
+        terrain::classify_ground(cloud, &csf.strategy()?);
+    }
+    Tin::from_ground(cloud).context("building the terrain model")
+}
+
+/// Write a digital terrain model (GeoTIFF, the input's CRS): the TIN of ground points sampled at
+/// each cell centre, inverse-distance weighting beyond the ground's hull (no holes).
+#[derive(clap::Args, Debug)]
+pub struct DtmArgs {
+    pub input: PathBuf,
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Cell size (m).
+    #[arg(long, default_value_t = 0.5)]
+    pub res: f64,
+    /// Use the input's ground class (2) instead of classifying.
+    #[arg(long)]
+    pub use_classes: bool,
+    #[command(flatten)]
+    pub csf: CsfArgs,
+    #[command(flatten)]
+    pub io: InputArgs,
+}
+
+pub fn run_dtm(a: DtmArgs, ctx: &Ctx) -> anyhow::Result<()> {
+    if !(a.res > 0.0 && a.res <= 1000.0) {
+        anyhow::bail!("--res: expected a cell size in metres (0 to 1000), got {}", a.res);
+    }
+    cambium::io::check_writable(&a.output)?;
+    let bar = ctx.progress();
+    let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
+    let tin = terrain_of(&mut cloud, &a.csf, a.use_classes)?;
+    let b = cloud.bounds();
+    let cells = ((b.max[0] - b.min[0]) / a.res + 1.0) * ((b.max[1] - b.min[1]) / a.res + 1.0);
+    if cells > 5e8 {
+        anyhow::bail!(
+            "{}: a {} m DTM of this extent would have {:.0} cells; use a coarser --res",
+            a.input.display(),
+            a.res,
+            cells
+        );
+    }
+    let mut r = terrain::dtm_raster(&tin, b.min[0], b.min[1], b.max[0], b.max[1], a.res);
+    r.crs = cloud.crs.clone();
+    cambium::io::geotiff::write(&r, &a.output)?;
+    ctx.say(format!(
+        "wrote a {} × {} DTM at {} m to {}",
+        r.nx,
+        r.ny,
+        a.res,
+        a.output.display()
+    ));
+    Ok(())
+}
+
+/// Replace z by the height above ground (from the TIN of ground points at each point's own
+/// position); the ground class is set, and the original elevation is kept as `z_m` extra bytes.
+#[derive(clap::Args, Debug)]
+pub struct NormalizeArgs {
+    pub input: PathBuf,
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long)]
+    pub use_classes: bool,
+    #[command(flatten)]
+    pub csf: CsfArgs,
+    #[command(flatten)]
+    pub io: InputArgs,
+}
+
+pub fn run_normalize(a: NormalizeArgs, ctx: &Ctx) -> anyhow::Result<()> {
+    cambium::io::check_writable(&a.output)?;
+    let bar = ctx.progress();
+    let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
+    let tin = terrain_of(&mut cloud, &a.csf, a.use_classes)?;
+    let h = terrain::normalize(&cloud, &tin);
+    let z = std::mem::replace(&mut cloud.z, h);
+    cloud.set_extra(cambium::ExtraColumn::new("z_m", cambium::ScalarType::F64, z));
+    cambium::io::write(&cloud, &a.output, &Default::default(), &bar)?;
+    ctx.say(format!(
+        "normalised {} points ({} ground vertices in the TIN)",
+        cloud.len(),
+        tin.vertices()
+    ));
+    Ok(())
+}

@@ -1,0 +1,91 @@
+//! A single-band f32 raster georeferenced by its top-left corner and square cells.
+
+use crate::cloud::Crs;
+
+/// Cells are row-major from the top (north) row; `nodata` marks empty cells.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Raster {
+    /// x of the left edge, y of the top edge (CRS units).
+    pub x0: f64,
+    pub y0: f64,
+    pub res: f64,
+    pub nx: usize,
+    pub ny: usize,
+    pub data: Vec<f32>,
+    pub nodata: f32,
+    pub crs: Option<Crs>,
+}
+
+impl Raster {
+    /// A raster covering `[xmin, xmax] × [ymin, ymax]` with cells of `res`, aligned on
+    /// multiples of `res`, filled with `nodata`.
+    pub fn covering(xmin: f64, ymin: f64, xmax: f64, ymax: f64, res: f64) -> Raster {
+        let x0 = (xmin / res).floor() * res;
+        let y1 = (ymax / res).ceil() * res;
+        let nx = (((xmax - x0) / res).floor() as usize + 1).max(1);
+        let ny = (((y1 - ymin) / res).floor() as usize + 1).max(1);
+        Raster {
+            x0,
+            y0: y1,
+            res,
+            nx,
+            ny,
+            data: vec![-9999.0; nx * ny],
+            nodata: -9999.0,
+            crs: None,
+        }
+    }
+
+    /// Centre of cell (col, row).
+    pub fn center(&self, col: usize, row: usize) -> (f64, f64) {
+        (
+            self.x0 + (col as f64 + 0.5) * self.res,
+            self.y0 - (row as f64 + 0.5) * self.res,
+        )
+    }
+
+    /// The cell holding (x, y), if inside.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let c = ((x - self.x0) / self.res).floor();
+        let r = ((self.y0 - y) / self.res).floor();
+        if c < 0.0 || r < 0.0 || c >= self.nx as f64 || r >= self.ny as f64 {
+            return None;
+        }
+        Some((c as usize, r as usize))
+    }
+
+    pub fn get(&self, col: usize, row: usize) -> Option<f32> {
+        let v = self.data[row * self.nx + col];
+        (v != self.nodata && !v.is_nan()).then_some(v)
+    }
+
+    /// Value at (x, y) (the cell's value, no interpolation).
+    pub fn value_at(&self, x: f64, y: f64) -> Option<f32> {
+        let (c, r) = self.cell_of(x, y)?;
+        self.get(c, r)
+    }
+
+    /// Bilinear value between cell centres; `None` if a needed cell is empty or outside.
+    pub fn bilinear(&self, x: f64, y: f64) -> Option<f64> {
+        let fx = (x - self.x0) / self.res - 0.5;
+        let fy = (self.y0 - y) / self.res - 0.5;
+        let (c0, r0) = (fx.floor().max(0.0) as usize, fy.floor().max(0.0) as usize);
+        let (c1, r1) = ((c0 + 1).min(self.nx - 1), (r0 + 1).min(self.ny - 1));
+        let (tx, ty) = ((fx - c0 as f64).clamp(0.0, 1.0), (fy - r0 as f64).clamp(0.0, 1.0));
+        let v = |c, r| self.get(c, r).map(|v| v as f64);
+        Some(
+            v(c0, r0)? * (1.0 - tx) * (1.0 - ty)
+                + v(c1, r0)? * tx * (1.0 - ty)
+                + v(c0, r1)? * (1.0 - tx) * ty
+                + v(c1, r1)? * tx * ty,
+        )
+    }
+
+    /// Number of cells with a value.
+    pub fn filled(&self) -> usize {
+        self.data
+            .iter()
+            .filter(|&&v| v != self.nodata && !v.is_nan())
+            .count()
+    }
+}

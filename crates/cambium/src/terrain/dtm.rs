@@ -1,0 +1,274 @@
+//! The terrain model: a Delaunay triangulation (TIN) of ground points, with inverse-distance
+//! weighting of the nearest ground points where the TIN does not reach (outside the convex hull
+//! of the ground, e.g. plot edges and holes under dense cover).
+//!
+//! Heights above ground are interpolated from the TIN at each point's own position, not read
+//! from raster cells.
+
+use crate::cloud::{class, PointCloud};
+use crate::index::KdTree;
+use crate::raster::Raster;
+use rayon::prelude::*;
+use spade::handles::FixedVertexHandle;
+use spade::{DelaunayTriangulation, HasPosition, Point2, PositionInTriangulation, Triangulation};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TerrainError {
+    #[error(
+        "no ground: {0} ground points, a terrain model needs at least 3 (is there ground in this cloud?)"
+    )]
+    TooFewGround(usize),
+    #[error("the terrain triangulation failed: {0}")]
+    Triangulation(String),
+}
+
+#[derive(Clone, Copy, Debug)]
+struct GroundVertex {
+    p: Point2<f64>,
+    z: f64,
+}
+
+impl HasPosition for GroundVertex {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        self.p
+    }
+}
+
+/// How far outside the ground's hull inverse-distance weighting reaches for neighbours.
+const IDW_NEIGHBOURS: usize = 8;
+
+/// A triangulated terrain.
+pub struct Tin {
+    tri: DelaunayTriangulation<GroundVertex>,
+    xy: KdTree<2>,
+    z: Vec<f64>,
+    /// Local origin: the triangulation works in coordinates relative to it.
+    ox: f64,
+    oy: f64,
+}
+
+impl std::fmt::Debug for Tin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Tin({} vertices)", self.z.len())
+    }
+}
+
+impl Tin {
+    /// Triangulates ground points, first thinned to one point per `thin` × `thin` cell (the one
+    /// of median height), which keeps the TIN small on dense TLS ground without biasing it.
+    pub fn from_points(points: &[[f64; 3]], thin: f64) -> Result<Tin, TerrainError> {
+        let pts: Vec<[f64; 3]> = points
+            .iter()
+            .copied()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .collect();
+        if pts.len() < 3 {
+            return Err(TerrainError::TooFewGround(pts.len()));
+        }
+        let kept = if thin > 0.0 { thin_median(&pts, thin) } else { pts };
+        if kept.len() < 3 {
+            return Err(TerrainError::TooFewGround(kept.len()));
+        }
+        let ox = kept.iter().map(|p| p[0]).sum::<f64>() / kept.len() as f64;
+        let oy = kept.iter().map(|p| p[1]).sum::<f64>() / kept.len() as f64;
+        let verts: Vec<GroundVertex> = kept
+            .iter()
+            .map(|p| GroundVertex {
+                p: Point2::new(p[0] - ox, p[1] - oy),
+                z: p[2],
+            })
+            .collect();
+        let tri = DelaunayTriangulation::bulk_load(verts)
+            .map_err(|e| TerrainError::Triangulation(format!("{e:?}")))?;
+        let xy2: Vec<[f64; 2]> = kept.iter().map(|p| [p[0], p[1]]).collect();
+        Ok(Tin {
+            tri,
+            xy: KdTree::build(&xy2),
+            z: kept.iter().map(|p| p[2]).collect(),
+            ox,
+            oy,
+        })
+    }
+
+    /// The TIN of a cloud's points classed as ground (class 2).
+    pub fn from_ground(cloud: &PointCloud) -> Result<Tin, TerrainError> {
+        let Some(c) = &cloud.classification else {
+            return Err(TerrainError::TooFewGround(0));
+        };
+        let pts: Vec<[f64; 3]> = (0..cloud.len())
+            .filter(|&i| c[i] == class::GROUND)
+            .map(|i| cloud.point(i))
+            .collect();
+        Tin::from_points(&pts, 0.2)
+    }
+
+    pub fn vertices(&self) -> usize {
+        self.z.len()
+    }
+
+    fn idw(&self, x: f64, y: f64) -> f64 {
+        let nn = self.xy.knn(&[x, y], IDW_NEIGHBOURS);
+        let mut sw = 0.0;
+        let mut sz = 0.0;
+        for (i, d) in nn {
+            if d < 1e-9 {
+                return self.z[i];
+            }
+            let w = 1.0 / (d * d);
+            sw += w;
+            sz += w * self.z[i];
+        }
+        sz / sw
+    }
+
+    /// Ground height at (x, y), using and updating a locate hint.
+    fn height_hinted(&self, x: f64, y: f64, hint: &mut Option<FixedVertexHandle>) -> f64 {
+        let q = Point2::new(x - self.ox, y - self.oy);
+        let pos = match *hint {
+            Some(h) => self.tri.locate_with_hint(q, h),
+            None => self.tri.locate(q),
+        };
+        match pos {
+            PositionInTriangulation::OnVertex(v) => {
+                *hint = Some(v);
+                self.tri.vertex(v).data().z
+            }
+            PositionInTriangulation::OnEdge(e) => {
+                let e = self.tri.directed_edge(e);
+                let (a, b) = (e.from(), e.to());
+                *hint = Some(a.fix());
+                let (pa, pb) = (a.position(), b.position());
+                let l = ((pb.x - pa.x).powi(2) + (pb.y - pa.y).powi(2)).sqrt();
+                let t = if l > 0.0 {
+                    ((q.x - pa.x).powi(2) + (q.y - pa.y).powi(2)).sqrt() / l
+                } else {
+                    0.0
+                };
+                a.data().z * (1.0 - t) + b.data().z * t
+            }
+            PositionInTriangulation::OnFace(f) => {
+                let f = self.tri.face(f);
+                let w = f.barycentric_interpolation(q);
+                let v = f.vertices();
+                *hint = Some(v[0].fix());
+                w[0] * v[0].data().z + w[1] * v[1].data().z + w[2] * v[2].data().z
+            }
+            PositionInTriangulation::OutsideOfConvexHull(e) => {
+                *hint = Some(self.tri.directed_edge(e).from().fix());
+                self.idw(x, y)
+            }
+            PositionInTriangulation::NoTriangulation => self.idw(x, y),
+        }
+    }
+
+    /// Ground height at (x, y).
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        self.height_hinted(x, y, &mut None)
+    }
+
+    /// Ground heights at many positions, in parallel (queries in spatial order run fastest).
+    pub fn heights(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        x.par_chunks(4096)
+            .zip(y.par_chunks(4096))
+            .flat_map_iter(|(xs, ys)| {
+                let mut hint = None;
+                xs.iter()
+                    .zip(ys)
+                    .map(|(&a, &b)| self.height_hinted(a, b, &mut hint))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+}
+
+/// One point per cell: the one of median height.
+fn thin_median(pts: &[[f64; 3]], cell: f64) -> Vec<[f64; 3]> {
+    let mut keyed: Vec<((i64, i64), usize)> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64), i))
+        .collect();
+    keyed.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(pts[a.1][2].total_cmp(&pts[b.1][2])));
+    let mut out = Vec::new();
+    let mut s = 0;
+    while s < keyed.len() {
+        let mut e = s;
+        while e < keyed.len() && keyed[e].0 == keyed[s].0 {
+            e += 1;
+        }
+        out.push(pts[keyed[(s + e) / 2].1]);
+        s = e;
+    }
+    out
+}
+
+/// Heights above ground of every point.
+pub fn normalize(cloud: &PointCloud, tin: &Tin) -> Vec<f64> {
+    let g = tin.heights(&cloud.x, &cloud.y);
+    cloud.z.iter().zip(&g).map(|(z, g)| z - g).collect()
+}
+
+/// A DTM raster over the cloud's extent: the TIN at each cell centre (IDW beyond the ground's
+/// hull, so there are no holes).
+pub fn dtm_raster(tin: &Tin, xmin: f64, ymin: f64, xmax: f64, ymax: f64, res: f64) -> Raster {
+    let mut r = Raster::covering(xmin, ymin, xmax, ymax, res);
+    let (nx, x0, y0) = (r.nx, r.x0, r.y0);
+    r.data.par_chunks_mut(nx).enumerate().for_each(|(row, line)| {
+        let mut hint = None;
+        let y = y0 - (row as f64 + 0.5) * res;
+        for (col, v) in line.iter_mut().enumerate() {
+            let x = x0 + (col as f64 + 0.5) * res;
+            *v = tin.height_hinted(x, y, &mut hint) as f32;
+        }
+    });
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tin_interpolates_a_plane_exactly() {
+        let mut pts = Vec::new();
+        for i in 0..30 {
+            for j in 0..30 {
+                let (x, y) = (
+                    500_000.0 + i as f64 * 0.7 + 0.1 * (j % 3) as f64,
+                    5_000_000.0 + j as f64 * 0.7,
+                );
+                pts.push([x, y, 100.0 + 0.2 * (x - 500_000.0) - 0.1 * (y - 5_000_000.0)]);
+            }
+        }
+        let tin = Tin::from_points(&pts, 0.0).unwrap();
+        for (x, y) in [(500_005.3, 5_000_007.1), (500_010.0, 5_000_010.0)] {
+            let want = 100.0 + 0.2 * (x - 500_000.0) - 0.1 * (y - 5_000_000.0);
+            assert!((tin.height(x, y) - want).abs() < 1e-6);
+        }
+        // Outside the hull: IDW stays within the data's range.
+        let h = tin.height(499_990.0, 5_000_000.0);
+        assert!(h > 99.0 && h < 105.0);
+        let r = dtm_raster(&tin, 500_000.0, 5_000_000.0, 500_020.0, 5_000_020.0, 1.0);
+        assert_eq!(r.filled(), r.nx * r.ny);
+    }
+
+    #[test]
+    fn too_few_ground_points() {
+        assert_eq!(
+            Tin::from_points(&[[0.0, 0.0, 0.0]], 0.0).unwrap_err(),
+            TerrainError::TooFewGround(1)
+        );
+        let c = PointCloud::from_xyz(&[[0.0; 3], [1.0; 3]]);
+        assert!(Tin::from_ground(&c).is_err());
+    }
+
+    #[test]
+    fn collinear_ground_still_answers() {
+        let pts: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, 0.0, 5.0]).collect();
+        match Tin::from_points(&pts, 0.0) {
+            Ok(t) => assert!((t.height(3.0, 2.0) - 5.0).abs() < 1e-9),
+            Err(e) => assert!(matches!(e, TerrainError::Triangulation(_))),
+        }
+    }
+}

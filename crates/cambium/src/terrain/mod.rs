@@ -1,0 +1,50 @@
+//! Terrain: which points are ground, the terrain model, and heights above it.
+//!
+//! `classify_ground(&cloud, &Ground::Csf(Csf::default()))` sets class 2 on ground points (and 1
+//! on the rest); `Tin::from_ground(&cloud)` triangulates them; `normalize(&cloud, &tin)` gives
+//! heights above ground; `dtm(&tin, res)` rasterises the terrain.
+
+pub mod csf;
+pub mod dtm;
+
+pub use csf::{Collision, Csf};
+pub use dtm::{dtm_raster, normalize, Tin};
+
+use crate::cloud::{class, PointCloud};
+
+/// Ground filters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "method", rename_all = "snake_case")]
+pub enum Ground {
+    Csf(Csf),
+}
+
+impl Default for Ground {
+    fn default() -> Self {
+        Ground::Csf(Csf::default())
+    }
+}
+
+/// Per-point ground mask.
+pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Vec<bool> {
+    match how {
+        Ground::Csf(p) => csf::csf_ground(cloud, p),
+    }
+}
+
+/// Sets the classification: 2 for ground, 1 (unclassified) for the rest. Returns the number
+/// of ground points.
+pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> usize {
+    let g = ground_mask(cloud, how);
+    let c = cloud.classification_mut();
+    let mut n = 0;
+    for (v, &is) in c.iter_mut().zip(&g) {
+        *v = if is {
+            n += 1;
+            class::GROUND
+        } else {
+            class::UNCLASSIFIED
+        };
+    }
+    n
+}
