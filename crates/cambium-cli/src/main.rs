@@ -34,6 +34,8 @@ enum Cmd {
     Ground(cmd::ground::GroundArgs),
     Dtm(cmd::ground::DtmArgs),
     Normalize(cmd::ground::NormalizeArgs),
+    Inventory(cmd::inventory::Args),
+    Eval(cmd::eval::Args),
     Simulate(cmd::simulate::Args),
     Demo(cmd::demo::Args),
 }
@@ -64,6 +66,8 @@ fn main() -> ExitCode {
         Cmd::Ground(a) => cmd::ground::run_ground(a, &ctx),
         Cmd::Dtm(a) => cmd::ground::run_dtm(a, &ctx),
         Cmd::Normalize(a) => cmd::ground::run_normalize(a, &ctx),
+        Cmd::Inventory(a) => cmd::inventory::run(a, &ctx),
+        Cmd::Eval(a) => cmd::eval::run(a, &ctx),
         Cmd::Simulate(a) => cmd::simulate::run(a, &ctx),
         Cmd::Demo(a) => cmd::demo::run(a, &ctx),
     };

@@ -6,12 +6,15 @@
 //! [`io::Progress`].
 
 pub mod cloud;
+pub mod cluster;
+pub mod eval;
 pub mod filter;
 pub mod fit;
 pub mod index;
 pub mod info;
 pub mod io;
 pub mod raster;
+pub mod stems;
 pub mod terrain;
 
 pub use cloud::{Bounds, Crs, ExtraColumn, PointCloud, ScalarType};

@@ -2,8 +2,10 @@
 
 pub mod convert;
 pub mod demo;
+pub mod eval;
 pub mod ground;
 pub mod info;
+pub mod inventory;
 pub mod simulate;
 
 /// What every subcommand is told about the session.

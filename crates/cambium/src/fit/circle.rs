@@ -59,6 +59,9 @@ pub struct Ransac {
     /// Radius limits of accepted candidates (m).
     pub min_r: f64,
     pub max_r: f64,
+    /// Score = inliers − penalty × points inside the circle (closer to the centre than
+    /// r − 3 × threshold): > 0 prefers hollow sections (stems) over circles through a shrub.
+    pub interior_penalty: f64,
 }
 
 impl Default for Ransac {
@@ -69,6 +72,7 @@ impl Default for Ransac {
             seed: 1,
             min_r: 0.01,
             max_r: 2.0,
+            interior_penalty: 0.0,
         }
     }
 }
@@ -314,7 +318,7 @@ fn ransac(p: &[[f64; 2]], s: &Ransac) -> Result<((f64, f64, f64), Vec<[f64; 2]>)
         state ^= state >> 27;
         ((state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 33) as usize) % k
     };
-    let mut best: Option<((f64, f64, f64), usize, f64)> = None;
+    let mut best: Option<((f64, f64, f64), f64, f64)> = None;
     for _ in 0..s.iterations {
         let (i, j, k) = (next(n), next(n), next(n));
         if i == j || j == k || i == k {
@@ -326,26 +330,35 @@ fn ransac(p: &[[f64; 2]], s: &Ransac) -> Result<((f64, f64, f64), Vec<[f64; 2]>)
         if c.2 < s.min_r || c.2 > s.max_r {
             continue;
         }
-        let mut count = 0;
+        let mut count = 0usize;
+        let mut interior = 0usize;
         let mut err = 0.0;
+        let inner = c.2 - 3.0 * s.threshold;
         for q in p {
-            let e = ((q[0] - c.0).hypot(q[1] - c.1) - c.2).abs();
+            let d = (q[0] - c.0).hypot(q[1] - c.1);
+            let e = (d - c.2).abs();
             if e <= s.threshold {
                 count += 1;
                 err += e * e;
+            } else if d < inner {
+                interior += 1;
             }
         }
-        if best.is_none_or(|(_, bc, be)| count > bc || (count == bc && err < be)) {
-            best = Some((c, count, err));
+        let score = count as f64 - s.interior_penalty * interior as f64;
+        if best.is_none_or(|(_, bs, be)| score > bs || (score == bs && err < be)) {
+            best = Some((c, score, err));
         }
     }
-    let Some((c, count, _)) = best else {
+    let Some((c, score, _)) = best else {
         return Err(FitError::Degenerate(
             "RANSAC found no circle within the radius limits".into(),
         ));
     };
-    if count < 3 {
-        return Err(FitError::TooFewPoints { got: count, need: 3 });
+    if score < 3.0 {
+        return Err(FitError::TooFewPoints {
+            got: score.max(0.0) as usize,
+            need: 3,
+        });
     }
     // Refit on the inliers, re-select inliers of the refined circle once, refit again.
     let mut circle = c;

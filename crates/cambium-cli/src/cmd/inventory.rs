@@ -1,0 +1,163 @@
+//! `cambium inventory`: a raw plot cloud to a tree table.
+
+use super::{Ctx, InputArgs};
+use anyhow::bail;
+use cambium::cloud::{class, ExtraColumn, ScalarType};
+use cambium::stems::{self, Inventory, Platform, PlotCircle};
+use std::path::PathBuf;
+
+/// Find every tree of a plot with its position (stem centre at 1.3 m), DBH and height, from a
+/// raw, unclassified LAS/LAZ/PLY/XYZ cloud of a terrestrial scan, a mobile (SLAM) cloud or UAV
+/// LiDAR.
+///
+/// Ground by CSF, heights above a TIN, stems found in a breast-height band by DBSCAN and circle
+/// fits, DBH from a robust line through circles in slices from 0.5 to 3 m (robust to a bad slice
+/// and to root flare), height from a crown segmentation grown from the stems. Assumes stems are
+/// roughly circular and visible at 1–3 m; very dense understory, buttresses or forked stems
+/// below 1.3 m lower the quality score, which every row carries with a note.
+///
+/// Output columns: tree_id,x,y,z,dbh_m,height_m,lean_deg,n_points,n_slices,rmse_m,arc_coverage,
+/// circular_sd,dbh_se_m,top_seen,quality,note (x, y, z in the input's CRS; z is the ground).
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    pub input: PathBuf,
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long, default_value = "tls", value_parser = ["tls", "mls", "uls"])]
+    pub platform: String,
+    /// Plot centre `x,y` (with --plot-radius): only trees inside are reported.
+    #[arg(long, allow_hyphen_values = true)]
+    pub plot_center: Option<String>,
+    #[arg(long)]
+    pub plot_radius: Option<f64>,
+    /// Breast-height band `lo,hi` (m above ground) for stem detection.
+    #[arg(long)]
+    pub band: Option<String>,
+    /// DBSCAN ε (m); by default the knee of the k-distance curve.
+    #[arg(long)]
+    pub eps: Option<f64>,
+    /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.
+    #[arg(long)]
+    pub write_cloud: Option<PathBuf>,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub io: InputArgs,
+}
+
+fn pair(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("{what}: expected two numbers a,b, got '{s}'"))?;
+    if v.len() != 2 {
+        bail!("{what}: expected two numbers a,b, got '{s}'");
+    }
+    Ok((v[0], v[1]))
+}
+
+pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
+    let platform: Platform = a.platform.parse().map_err(anyhow::Error::msg)?;
+    let mut p = Inventory::for_platform(platform);
+    p.seed = a.seed;
+    if let Some(b) = &a.band {
+        let (lo, hi) = pair(b, "--band")?;
+        if !(lo >= 0.0 && hi > lo + 0.05 && hi < 10.0) {
+            bail!("--band: expected 0 ≤ lo < hi < 10 m, got {lo},{hi}");
+        }
+        p.band = (lo, hi);
+    }
+    if let Some(e) = a.eps {
+        if !(e > 0.0 && e < 2.0) {
+            bail!("--eps: expected 0 to 2 m, got {e}");
+        }
+        p.eps = Some(e);
+    }
+    let plot = match (&a.plot_center, a.plot_radius) {
+        (Some(c), Some(r)) => {
+            let (x, y) = pair(c, "--plot-center")?;
+            if !(r > 0.0) {
+                bail!("--plot-radius must be positive");
+            }
+            Some(PlotCircle { x, y, r })
+        }
+        (None, None) => None,
+        _ => bail!("--plot-center and --plot-radius go together"),
+    };
+    cambium::io::check_writable(&a.output)?;
+    if let Some(w) = &a.write_cloud {
+        cambium::io::check_writable(w)?;
+    }
+    let bar = ctx.progress();
+    let t0 = std::time::Instant::now();
+    let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
+    let t_read = t0.elapsed().as_secs_f64();
+    if cloud.is_empty() {
+        bail!("{}: the cloud has no points", a.input.display());
+    }
+    let res =
+        stems::inventory(&cloud, &p, &bar).map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
+    let mut trees = res.trees.clone();
+    if let Some(pc) = &plot {
+        stems::clip_to_plot(&mut trees, pc);
+    }
+    cambium::io::table::write_csv(&a.output, &trees)?;
+    if let Some(w) = &a.write_cloud {
+        let c = cloud.classification_mut();
+        for i in 0..c.len() {
+            c[i] = if res.ground[i] {
+                class::GROUND
+            } else if res.stem_of[i] != 0 {
+                20
+            } else {
+                class::UNCLASSIFIED
+            };
+        }
+        cloud.set_extra(ExtraColumn::new(
+            "tree_id",
+            ScalarType::U32,
+            res.tree_of.iter().map(|&v| v as f64).collect(),
+        ));
+        cloud.set_extra(ExtraColumn::new(
+            "height_above_ground_m",
+            ScalarType::F32,
+            res.height_above_ground.clone(),
+        ));
+        cambium::io::write(&cloud, w, &Default::default(), &bar)?;
+    }
+    let with_dbh = trees.iter().filter(|t| t.dbh_m.is_some()).count();
+    let with_h = trees.iter().filter(|t| t.height_m.is_some()).count();
+    let secs = t0.elapsed().as_secs_f64();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "input": a.input.display().to_string(),
+                "output": a.output.display().to_string(),
+                "points": cloud.len(),
+                "trees": trees.len(),
+                "trees_with_dbh": with_dbh,
+                "trees_with_height": with_h,
+                "candidates": res.candidates,
+                "eps_m": res.eps_used,
+                "seconds": secs,
+                "seconds_reading": t_read,
+            })
+        );
+    }
+    ctx.say(format!(
+        "{} trees ({} with DBH, {} with height) from {} points in {:.1} s (reading {:.1} s); wrote {}",
+        trees.len(),
+        with_dbh,
+        with_h,
+        cloud.len(),
+        secs,
+        t_read,
+        a.output.display()
+    ));
+    Ok(())
+}

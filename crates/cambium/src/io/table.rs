@@ -1,0 +1,114 @@
+//! Tree tables and stem maps as CSV: columns found by name (case-insensitive), in any order;
+//! extra columns are ignored. At least `x` and `y`; `dbh_m` (or `dbh` in metres) and `height_m`
+//! are optional. An empty cell is a missing value.
+
+use super::error::{Error, Result};
+use std::path::Path;
+
+/// A row of a stem map or tree table.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TreeRow {
+    pub id: Option<String>,
+    pub x: f64,
+    pub y: f64,
+    pub dbh_m: Option<f64>,
+    pub height_m: Option<f64>,
+}
+
+/// Reads `x,y[,dbh_m][,height_m][,tree_id]` from a CSV with a header.
+pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
+    let data = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    if data.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(Error::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let text = std::str::from_utf8(&data).map_err(|_| Error::format(path, "not UTF-8 text"))?;
+    let first = text.lines().next().unwrap_or("");
+    let delim = [b',', b';', b'\t']
+        .into_iter()
+        .find(|d| first.as_bytes().contains(d))
+        .unwrap_or(b',');
+    let mut rd = csv::ReaderBuilder::new()
+        .delimiter(delim)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let headers = rd
+        .headers()
+        .map_err(|e| Error::format(path, format!("header: {e}")))?
+        .clone();
+    let find = |names: &[&str]| {
+        headers
+            .iter()
+            .position(|h| names.iter().any(|n| h.trim_matches('"').eq_ignore_ascii_case(n)))
+    };
+    let cols: Vec<String> = headers.iter().map(|s| s.to_string()).collect();
+    let ix = find(&["x"])
+        .ok_or_else(|| Error::format(path, format!("no 'x' column (columns: {})", cols.join(","))))?;
+    let iy = find(&["y"])
+        .ok_or_else(|| Error::format(path, format!("no 'y' column (columns: {})", cols.join(","))))?;
+    let idbh = find(&["dbh_m", "dbh"]);
+    let ih = find(&["height_m", "height", "h_m"]);
+    let iid = find(&["tree_id", "id", "object_id"]);
+    let mut out = Vec::new();
+    for (k, rec) in rd.records().enumerate() {
+        let line = k as u64 + 2;
+        let rec = rec.map_err(|e| Error::line(path, line, e.to_string()))?;
+        let num = |i: usize, name: &str| -> Result<Option<f64>> {
+            let s = rec.get(i).unwrap_or("").trim();
+            if s.is_empty() || s.eq_ignore_ascii_case("na") || s.eq_ignore_ascii_case("nan") {
+                return Ok(None);
+            }
+            let v: f64 = s
+                .parse()
+                .map_err(|_| Error::line(path, line, format!("'{s}' in column '{name}' is not a number")))?;
+            if !v.is_finite() {
+                return Err(Error::line(path, line, format!("{name} is {v}")));
+            }
+            Ok(Some(v))
+        };
+        let x = num(ix, "x")?.ok_or_else(|| Error::line(path, line, "x is empty"))?;
+        let y = num(iy, "y")?.ok_or_else(|| Error::line(path, line, "y is empty"))?;
+        out.push(TreeRow {
+            id: iid.and_then(|i| rec.get(i)).map(|s| s.to_string()),
+            x,
+            y,
+            dbh_m: idbh.map(|i| num(i, "dbh_m")).transpose()?.flatten(),
+            height_m: ih.map(|i| num(i, "height_m")).transpose()?.flatten(),
+        });
+    }
+    Ok(out)
+}
+
+/// Writes rows that serialise to CSV (a header from the field names), atomically.
+pub fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    super::write_atomic(path, |w| {
+        let mut wr = csv::Writer::from_writer(w);
+        for r in rows {
+            wr.serialize(r).map_err(|e| Error::format(path, e.to_string()))?;
+        }
+        wr.flush().map_err(|e| Error::io(path, e))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn columns_by_name_extra_ignored_errors_named() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("ref.csv");
+        std::fs::write(&p, "species,Y,X,dbh_m,notes\noak,2,1,0.3,x\npine,4,3,,\n").unwrap();
+        let t = read_trees(&p).unwrap();
+        assert_eq!(t.len(), 2);
+        assert_eq!((t[0].x, t[0].y, t[0].dbh_m), (1.0, 2.0, Some(0.3)));
+        assert_eq!(t[1].dbh_m, None);
+        std::fs::write(&p, "x,y\n1,2\n3,abc\n").unwrap();
+        let e = read_trees(&p).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("'abc'"), "{e}");
+        std::fs::write(&p, "a,b\n1,2\n").unwrap();
+        assert!(read_trees(&p).unwrap_err().to_string().contains("no 'x' column"));
+    }
+}

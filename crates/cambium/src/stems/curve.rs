@@ -1,0 +1,378 @@
+//! The stem curve of one candidate: circles in thin slices along an axis that follows the lean,
+//! fitted in the plane perpendicular to the axis (so a leaning stem's tape diameter, not its
+//! elongated horizontal section), and DBH at 1.3 m from a robust line through the slice
+//! diameters between 0.8 and 2.6 m (above the root flare).
+
+use super::detect::Candidate;
+use super::{push_note, Inventory};
+use crate::cloud::PointCloud;
+use crate::fit::{fit_circle, CircleFit, Ransac};
+use crate::index::KdTree;
+
+/// A stem, in the local frame.
+#[derive(Clone, Debug)]
+pub struct Stem {
+    pub x: f64,
+    pub y: f64,
+    pub r_seed: f64,
+    pub dbh: Option<f64>,
+    pub dbh_se: Option<f64>,
+    pub lean_deg: f64,
+    pub points: Vec<usize>,
+    pub n_slices: usize,
+    pub rmse: Option<f64>,
+    pub arc_coverage: Option<f64>,
+    pub circular_sd: Option<f64>,
+    pub quality: f64,
+    pub note: String,
+}
+
+#[derive(Clone, Debug)]
+struct Slice {
+    h: f64,
+    /// Centre in the local frame at height h.
+    x: f64,
+    y: f64,
+    r: f64,
+    /// Diameter of the slice's circle.
+    d: f64,
+    rmse: f64,
+    arc: f64,
+    csd: f64,
+    inliers: Vec<usize>,
+}
+
+/// Axis: position at height h above ground is (x0 + bx (h - 1.3), y0 + by (h - 1.3)).
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    x0: f64,
+    y0: f64,
+    bx: f64,
+    by: f64,
+}
+
+impl Axis {
+    fn at(&self, h: f64) -> (f64, f64) {
+        (self.x0 + self.bx * (h - 1.3), self.y0 + self.by * (h - 1.3))
+    }
+    fn basis(&self) -> ([f64; 3], [f64; 3]) {
+        let n = (self.bx * self.bx + self.by * self.by + 1.0).sqrt();
+        let w = [self.bx / n, self.by / n, 1.0 / n];
+        // u: horizontal, perpendicular to the lean; v = w × u.
+        let h = (w[0] * w[0] + w[1] * w[1]).sqrt();
+        let u = if h > 1e-9 {
+            [-w[1] / h, w[0] / h, 0.0]
+        } else {
+            [1.0, 0.0, 0.0]
+        };
+        let v = [
+            w[1] * u[2] - w[2] * u[1],
+            w[2] * u[0] - w[0] * u[2],
+            w[0] * u[1] - w[1] * u[0],
+        ];
+        (u, v)
+    }
+}
+
+pub fn stem_curve(
+    cloud: &PointCloud,
+    hag: &[f64],
+    zone: &[usize],
+    zone_tree: &KdTree<2>,
+    origin: [f64; 2],
+    c: &Candidate,
+    p: &Inventory,
+) -> Option<Stem> {
+    let mut axis = Axis {
+        x0: c.x,
+        y0: c.y,
+        bx: 0.0,
+        by: 0.0,
+    };
+    let mut r0 = c.r;
+    let mut slices: Vec<Slice> = Vec::new();
+    let n_levels = ((p.curve.1 - p.curve.0) / p.slice_step).round() as usize + 1;
+    for pass in 0..3 {
+        let rs = if pass == 0 {
+            1.5 * r0 + 0.08
+        } else {
+            1.25 * r0 + 0.04
+        };
+        let lean_reach = (axis.bx.hypot(axis.by)) * (p.curve.1 - 1.3).max(1.3 - p.curve.0);
+        let near = zone_tree.within(&[axis.x0, axis.y0], rs + lean_reach + 0.05);
+        let mut by_level: Vec<Vec<usize>> = vec![Vec::new(); n_levels];
+        for &j in &near {
+            let i = zone[j];
+            let h = hag[i];
+            let (ax, ay) = axis.at(h);
+            let (x, y) = (cloud.x[i] - origin[0], cloud.y[i] - origin[1]);
+            if (x - ax).hypot(y - ay) > rs {
+                continue;
+            }
+            let k = ((h - p.curve.0) / p.slice_step).round();
+            if k < 0.0 || k as usize >= n_levels {
+                continue;
+            }
+            let hc = p.curve.0 + k * p.slice_step;
+            if (h - hc).abs() <= 0.5 * p.slice_thickness {
+                by_level[k as usize].push(i);
+            }
+        }
+        let (u, v) = axis.basis();
+        slices.clear();
+        for (k, idx) in by_level.iter().enumerate() {
+            if idx.len() < 10 {
+                continue;
+            }
+            let hc = p.curve.0 + k as f64 * p.slice_step;
+            let (ax, ay) = axis.at(hc);
+            let pts: Vec<[f64; 2]> = idx
+                .iter()
+                .map(|&i| {
+                    let d = [
+                        cloud.x[i] - origin[0] - ax,
+                        cloud.y[i] - origin[1] - ay,
+                        hag[i] - hc,
+                    ];
+                    [
+                        d[0] * u[0] + d[1] * u[1] + d[2] * u[2],
+                        d[0] * v[0] + d[1] * v[1] + d[2] * v[2],
+                    ]
+                })
+                .collect();
+            let how = CircleFit::Ransac(Ransac {
+                threshold: p.fit_threshold,
+                iterations: 150,
+                seed: p.seed ^ k as u64,
+                min_r: 0.5 * r0,
+                max_r: 1.8 * r0 + 0.02,
+                interior_penalty: 1.0,
+            });
+            let Ok(circle) = fit_circle(&pts, &how) else {
+                continue;
+            };
+            if (circle.n as f64) < (0.4 * pts.len() as f64).max(8.0)
+                || circle.x.hypot(circle.y) > 0.6 * r0 + 0.03
+            {
+                continue;
+            }
+            let inliers: Vec<usize> = idx
+                .iter()
+                .zip(&pts)
+                .filter(|(_, q)| {
+                    ((q[0] - circle.x).hypot(q[1] - circle.y) - circle.r).abs() <= p.fit_threshold
+                })
+                .map(|(&i, _)| i)
+                .collect();
+            let d = 2.0 * circle.r;
+            // Back to the plane: the centre's offset along u and v.
+            let cx = ax + circle.x * u[0] + circle.y * v[0];
+            let cy = ay + circle.x * u[1] + circle.y * v[1];
+            slices.push(Slice {
+                h: hc,
+                x: cx,
+                y: cy,
+                r: circle.r,
+                d,
+                rmse: circle.rmse,
+                arc: circle.arc_coverage,
+                csd: circle.circular_sd,
+                inliers,
+            });
+        }
+        if slices.len() < 3 {
+            tracing::debug!(
+                x = c.x,
+                y = c.y,
+                r = c.r,
+                pass,
+                slices = slices.len(),
+                "candidate rejected: fewer than 3 slice circles"
+            );
+            return None;
+        }
+        // Reject slices whose radius strays from the median (a branch whorl, a shrub).
+        let med_r = median(slices.iter().map(|s| s.r).collect());
+        slices.retain(|s| (s.r - med_r).abs() <= 0.25 * med_r + 0.01);
+        if slices.len() < 3 {
+            return None;
+        }
+        r0 = med_r;
+        let hs: Vec<f64> = slices.iter().map(|s| s.h - 1.3).collect();
+        let (x0, bx, _) = robust_line(&hs, &slices.iter().map(|s| s.x).collect::<Vec<_>>());
+        let (y0, by, _) = robust_line(&hs, &slices.iter().map(|s| s.y).collect::<Vec<_>>());
+        axis = Axis { x0, y0, bx, by };
+    }
+    let span = slices.last().unwrap().h - slices[0].h;
+    if slices.len() < 4 || span < 0.7 {
+        tracing::debug!(
+            x = c.x,
+            y = c.y,
+            r = c.r,
+            slices = slices.len(),
+            span,
+            "candidate rejected: stem curve too short"
+        );
+        return None;
+    }
+    let lean = axis.bx.hypot(axis.by).atan().to_degrees();
+    if lean > 35.0 {
+        return None;
+    }
+    let mut note = String::new();
+    let upper: Vec<&Slice> = slices.iter().filter(|s| s.h >= 0.8 && s.h <= 2.6).collect();
+    let use_slices: Vec<&Slice> = if upper.len() >= 3 {
+        upper
+    } else {
+        push_note(&mut note, "few slices above the root flare");
+        slices.iter().collect()
+    };
+    let hs: Vec<f64> = use_slices.iter().map(|s| s.h - 1.3).collect();
+    let ds: Vec<f64> = use_slices.iter().map(|s| s.d).collect();
+    let (mut dbh, slope, se) = robust_line(&hs, &ds);
+    // Stems taper slowly: a steep slope means the slices disagree, not a real taper.
+    if !(-0.08..=0.02).contains(&slope) {
+        let near: Vec<f64> = use_slices
+            .iter()
+            .filter(|s| (s.h - 1.3).abs() <= 0.4)
+            .map(|s| s.d)
+            .collect();
+        dbh = if near.is_empty() {
+            median(ds.clone())
+        } else {
+            median(near)
+        };
+        push_note(&mut note, "slice diameters disagree: median used");
+    }
+    let near13 = slices
+        .iter()
+        .min_by(|a, b| (a.h - 1.3).abs().total_cmp(&(b.h - 1.3).abs()))
+        .unwrap();
+    let rmse = median(slices.iter().map(|s| s.rmse).collect());
+    let arc = median(slices.iter().map(|s| s.arc).collect());
+    let (x, y) = axis.at(1.3);
+    let quality = (slices.len() as f64 / n_levels as f64).min(1.0)
+        * (1.0 - rmse / (0.3 * r0).max(1e-3)).clamp(0.0, 1.0)
+        * (arc / 0.35).clamp(0.0, 1.0);
+    let mut points: Vec<usize> = slices.iter().flat_map(|s| s.inliers.iter().copied()).collect();
+    points.sort_unstable();
+    points.dedup();
+    let ok = dbh >= p.min_dbh && dbh <= p.max_dbh;
+    if !ok {
+        push_note(
+            &mut note,
+            &format!("fitted diameter {dbh:.3} m outside {}–{} m", p.min_dbh, p.max_dbh),
+        );
+    }
+    Some(Stem {
+        x,
+        y,
+        r_seed: r0,
+        dbh: ok.then_some(dbh),
+        dbh_se: ok.then_some(se),
+        lean_deg: lean,
+        points,
+        n_slices: slices.len(),
+        rmse: Some(rmse),
+        arc_coverage: Some(near13.arc),
+        circular_sd: Some(near13.csd),
+        quality,
+        note,
+    })
+}
+
+/// Drops stems found twice (two clusters of one stem): of stems closer than their radii, the
+/// one with more slices stays.
+pub fn remove_duplicates(stems: &mut Vec<Stem>) {
+    stems.sort_by(|a, b| {
+        b.n_slices
+            .cmp(&a.n_slices)
+            .then(b.points.len().cmp(&a.points.len()))
+    });
+    let mut kept: Vec<Stem> = Vec::new();
+    for s in stems.drain(..) {
+        if kept
+            .iter()
+            .all(|k| (k.x - s.x).hypot(k.y - s.y) > k.r_seed + s.r_seed)
+        {
+            kept.push(s);
+        }
+    }
+    // A stable, spatial order for the ids: west to east, then south to north.
+    kept.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    *stems = kept;
+}
+
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// y = a + b x by iteratively reweighted least squares with Tukey's biweight (c = 4.685 robust
+/// sd); returns (a, b, standard error of a).
+pub(crate) fn robust_line(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
+    let n = x.len();
+    let mut w = vec![1.0; n];
+    let (mut a, mut b) = (median(y.to_vec()), 0.0);
+    for _ in 0..20 {
+        let sw: f64 = w.iter().sum();
+        if sw <= 0.0 {
+            break;
+        }
+        let mx = x.iter().zip(&w).map(|(v, w)| v * w).sum::<f64>() / sw;
+        let my = y.iter().zip(&w).map(|(v, w)| v * w).sum::<f64>() / sw;
+        let sxx: f64 = x.iter().zip(&w).map(|(v, w)| w * (v - mx).powi(2)).sum();
+        let sxy: f64 = x
+            .iter()
+            .zip(y)
+            .zip(&w)
+            .map(|((u, v), w)| w * (u - mx) * (v - my))
+            .sum();
+        b = if sxx > 1e-12 { sxy / sxx } else { 0.0 };
+        a = my - b * mx;
+        let res: Vec<f64> = x.iter().zip(y).map(|(u, v)| v - a - b * u).collect();
+        let mad = median(res.iter().map(|r| r.abs()).collect()) * 1.4826;
+        let s = mad.max(1e-4);
+        let nw: Vec<f64> = res
+            .iter()
+            .map(|r| {
+                let u = r / (4.685 * s);
+                if u.abs() < 1.0 {
+                    (1.0 - u * u).powi(2)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if nw.iter().zip(&w).all(|(a, b)| (a - b).abs() < 1e-6) {
+            break;
+        }
+        w = nw;
+    }
+    let res: Vec<f64> = x.iter().zip(y).map(|(u, v)| v - a - b * u).collect();
+    let sw: f64 = w.iter().sum::<f64>().max(1.0);
+    let s2 = res.iter().zip(&w).map(|(r, w)| w * r * r).sum::<f64>() / (sw - 2.0).max(1.0);
+    (a, b, (s2 / sw).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robust_line_ignores_an_outlier() {
+        let x: Vec<f64> = (0..10).map(|i| i as f64 * 0.1).collect();
+        let mut y: Vec<f64> = x.iter().map(|v| 0.3 - 0.01 * v).collect();
+        y[3] = 0.5;
+        let (a, b, _) = robust_line(&x, &y);
+        assert!((a - 0.3).abs() < 1e-6 && (b + 0.01).abs() < 1e-5, "{a} {b}");
+    }
+}

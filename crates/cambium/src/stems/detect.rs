@@ -1,0 +1,189 @@
+//! Stem candidates in the breast-height band.
+//!
+//! The band is thinned to one point per small voxel (so that near and far stems weigh alike),
+//! clustered by DBSCAN, and a cluster is kept when it is compact, spans the band vertically (a
+//! stem, not a branch or a low shrub top), and a RANSAC circle of a plausible radius explains at
+//! least 40 % of it.
+
+use super::Inventory;
+use crate::cloud::PointCloud;
+use crate::cluster::{dbscan, k_distance_knee, Dbscan};
+use crate::fit::{fit_circle, CircleFit, Ransac};
+use crate::index::FxHashMap;
+
+/// A stem candidate, in the local frame (coordinates minus the inventory's origin).
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    pub x: f64,
+    pub y: f64,
+    pub r: f64,
+    pub n: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct Detection {
+    pub candidates: Vec<Candidate>,
+    pub eps: f64,
+}
+
+/// Candidates from the breast-height band and from the bands above and below it (stems hidden
+/// by shrubs at 1.3 m are often visible higher up), merged: a candidate of another band is kept
+/// only where no earlier one stands.
+pub fn detect(
+    cloud: &PointCloud,
+    hag: &[f64],
+    ground: &[bool],
+    origin: [f64; 2],
+    p: &Inventory,
+) -> Detection {
+    let w = p.band.1 - p.band.0;
+    let bands = [
+        p.band,
+        (p.band.1, p.band.1 + w),
+        (p.band.1 + w, p.band.1 + 2.0 * w),
+        ((p.band.0 - w).max(0.3), p.band.0),
+    ];
+    let mut all: Vec<Candidate> = Vec::new();
+    let mut eps0 = None;
+    for band in bands {
+        if band.1 - band.0 < 0.2 {
+            continue;
+        }
+        let d = detect_band(cloud, hag, ground, origin, p, band);
+        eps0.get_or_insert(d.eps);
+        for c in d.candidates {
+            if all
+                .iter()
+                .all(|a| (a.x - c.x).hypot(a.y - c.y) > a.r + c.r + 0.05)
+            {
+                all.push(c);
+            }
+        }
+    }
+    Detection {
+        candidates: all,
+        eps: eps0.unwrap_or(p.eps_range.0),
+    }
+}
+
+fn detect_band(
+    cloud: &PointCloud,
+    hag: &[f64],
+    ground: &[bool],
+    origin: [f64; 2],
+    p: &Inventory,
+    band: (f64, f64),
+) -> Detection {
+    let mut seen: FxHashMap<[i32; 3], ()> = FxHashMap::default();
+    let mut pts: Vec<[f64; 3]> = Vec::new();
+    for i in 0..cloud.len() {
+        if ground[i] || hag[i] < band.0 || hag[i] > band.1 {
+            continue;
+        }
+        let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
+        let key = [
+            (q[0] / p.thin).floor() as i32,
+            (q[1] / p.thin).floor() as i32,
+            (q[2] / p.thin).floor() as i32,
+        ];
+        if seen.insert(key, ()).is_none() {
+            pts.push(q);
+        }
+    }
+    let eps = p
+        .eps
+        .or_else(|| k_distance_knee(&pts, p.min_pts, 20_000))
+        .unwrap_or(0.5 * (p.eps_range.0 + p.eps_range.1))
+        .clamp(p.eps_range.0, p.eps_range.1);
+    let labels = dbscan(
+        &pts,
+        &Dbscan {
+            eps,
+            min_pts: p.min_pts,
+        },
+    );
+    let n_clusters = labels
+        .iter()
+        .flatten()
+        .map(|&l| l as usize + 1)
+        .max()
+        .unwrap_or(0);
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); n_clusters];
+    for (i, l) in labels.iter().enumerate() {
+        if let Some(l) = l {
+            members[*l as usize].push(i);
+        }
+    }
+    let band = band.1 - band.0;
+    let mut candidates = Vec::new();
+    for m in members {
+        if m.len() < 3 * p.min_pts {
+            continue;
+        }
+        let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
+        for &i in &m {
+            for k in 0..3 {
+                lo[k] = lo[k].min(pts[i][k]);
+                hi[k] = hi[k].max(pts[i][k]);
+            }
+        }
+        if hi[2] - lo[2] < 0.4 * band {
+            tracing::debug!(
+                x = lo[0],
+                y = lo[1],
+                dz = hi[2] - lo[2],
+                "cluster rejected: too flat for a stem"
+            );
+            continue;
+        }
+        // A cluster may hold a stem and the shrub or branch touching it, or two stems: take
+        // circles out of it one by one while they look like stems.
+        let mut xy: Vec<[f64; 2]> = m.iter().map(|&i| [pts[i][0], pts[i][1]]).collect();
+        for round in 0..4 {
+            if xy.len() < 3 * p.min_pts {
+                break;
+            }
+            let how = CircleFit::Ransac(Ransac {
+                threshold: 1.5 * p.fit_threshold,
+                iterations: 250,
+                seed: p.seed ^ round,
+                min_r: 0.5 * p.min_dbh,
+                max_r: 0.5 * p.max_dbh,
+                interior_penalty: 2.0,
+            });
+            let Ok(c) = fit_circle(&xy, &how) else { break };
+            // A stem's section is hollow: few points well inside the circle.
+            let inside = xy
+                .iter()
+                .filter(|q| (q[0] - c.x).hypot(q[1] - c.y) < 0.7 * c.r)
+                .count();
+            let compact = round == 0 && (hi[0] - lo[0]).hypot(hi[1] - lo[1]) <= 1.5 * p.max_dbh + 0.3;
+            let enough = if compact {
+                c.n as f64 >= 0.4 * xy.len() as f64
+            } else {
+                c.n >= 3 * p.min_pts
+            };
+            if !enough || c.arc_coverage < 0.08 || inside as f64 > 0.15 * c.n as f64 {
+                tracing::debug!(
+                    x = c.x,
+                    y = c.y,
+                    r = c.r,
+                    inliers = c.n,
+                    n = xy.len(),
+                    inside,
+                    "no (more) stem circles in the cluster"
+                );
+                break;
+            }
+            candidates.push(Candidate {
+                x: c.x,
+                y: c.y,
+                r: c.r,
+                n: c.n,
+            });
+            let reach = c.r + 3.0 * p.fit_threshold;
+            xy.retain(|q| (q[0] - c.x).hypot(q[1] - c.y) > reach);
+        }
+    }
+    Detection { candidates, eps }
+}

@@ -1,0 +1,315 @@
+//! The stem inventory: from a raw cloud of a forest plot to one row per tree with position,
+//! DBH and height, each with its quality. `inventory(&cloud, &Inventory::tls())`.
+//!
+//! Stages (each its own file):
+//! 1. terrain: CSF ground, TIN, height above ground of every point;
+//! 2. [`detect`]: a breast-height band, thinned, clustered by DBSCAN (ε from the k-distance
+//!    knee), clusters kept if a circle explains them;
+//! 3. [`curve`]: for each candidate, circles in thin slices from 0.5 to 3 m around a stem axis
+//!    that follows the lean, and DBH at 1.3 m from a robust line through the slice diameters —
+//!    robust to one bad slice and to root flare;
+//! 4. [`height`]: every vegetation voxel goes to the stem it is nearest to along the voxel graph
+//!    (multi-source Dijkstra); a tree's height is its highest voxel.
+
+pub mod curve;
+pub mod detect;
+pub mod height;
+
+use crate::cloud::PointCloud;
+use crate::index::KdTree;
+use crate::io::Progress;
+use crate::terrain::{self, Collision, Csf, Tin};
+use serde::{Deserialize, Serialize};
+
+/// The kind of scanner: sets defaults for noise, density and the breast-height band.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Platform {
+    Tls,
+    Mls,
+    Uls,
+}
+
+impl std::str::FromStr for Platform {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "tls" => Ok(Platform::Tls),
+            "mls" => Ok(Platform::Mls),
+            "uls" => Ok(Platform::Uls),
+            _ => Err(format!("unknown platform '{s}' (tls, mls, uls)")),
+        }
+    }
+}
+
+/// Inventory settings. `Inventory::tls()`, `::mls()`, `::uls()` give the platform defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Inventory {
+    pub platform: Platform,
+    pub ground: Csf,
+    /// Height-above-ground band of the detection slice (m). TLS 1.0–1.6; ULS 1.05–1.525 as in
+    /// the UAV-LiDAR study.
+    pub band: (f64, f64),
+    /// Voxel size that thins the detection slice to an even density (m).
+    pub thin: f64,
+    /// DBSCAN ε (m); `None` takes the knee of the k-distance curve (Kneedle), clamped to
+    /// `eps_range`.
+    pub eps: Option<f64>,
+    pub eps_range: (f64, f64),
+    pub min_pts: usize,
+    /// Inlier band of the RANSAC circle fits (m): ~3 × the range noise.
+    pub fit_threshold: f64,
+    pub min_dbh: f64,
+    pub max_dbh: f64,
+    /// Slices of the stem curve: lowest and highest centre, spacing and thickness (m).
+    pub curve: (f64, f64),
+    pub slice_step: f64,
+    pub slice_thickness: f64,
+    /// Voxel size of the crown segmentation for heights (m).
+    pub height_voxel: f64,
+    pub seed: u64,
+}
+
+impl Inventory {
+    pub fn tls() -> Inventory {
+        Inventory {
+            platform: Platform::Tls,
+            ground: Csf {
+                class_threshold: 0.2,
+                collision: Collision::Lowest,
+                ..Csf::default()
+            },
+            band: (1.0, 1.6),
+            thin: 0.01,
+            eps: None,
+            eps_range: (0.03, 0.12),
+            min_pts: 6,
+            fit_threshold: 0.01,
+            min_dbh: 0.04,
+            max_dbh: 1.6,
+            curve: (0.5, 3.0),
+            slice_step: 0.1,
+            slice_thickness: 0.1,
+            height_voxel: 0.25,
+            seed: 1,
+        }
+    }
+
+    pub fn mls() -> Inventory {
+        Inventory {
+            platform: Platform::Mls,
+            fit_threshold: 0.025,
+            thin: 0.015,
+            eps_range: (0.04, 0.15),
+            ..Inventory::tls()
+        }
+    }
+
+    pub fn uls() -> Inventory {
+        Inventory {
+            platform: Platform::Uls,
+            ground: Csf {
+                class_threshold: 0.3,
+                collision: Collision::Lowest,
+                ..Csf::default()
+            },
+            band: (1.05, 1.525),
+            thin: 0.02,
+            eps_range: (0.06, 0.3),
+            min_pts: 4,
+            fit_threshold: 0.035,
+            curve: (0.6, 3.0),
+            slice_thickness: 0.2,
+            height_voxel: 0.4,
+            ..Inventory::tls()
+        }
+    }
+
+    pub fn for_platform(p: Platform) -> Inventory {
+        match p {
+            Platform::Tls => Inventory::tls(),
+            Platform::Mls => Inventory::mls(),
+            Platform::Uls => Inventory::uls(),
+        }
+    }
+}
+
+impl Default for Inventory {
+    fn default() -> Self {
+        Inventory::tls()
+    }
+}
+
+/// One tree of the inventory. Coordinates are in the input's CRS.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Tree {
+    pub tree_id: u32,
+    /// Stem centre at 1.3 m above the ground.
+    pub x: f64,
+    pub y: f64,
+    /// Ground elevation at the stem.
+    pub z: f64,
+    pub dbh_m: Option<f64>,
+    pub height_m: Option<f64>,
+    pub lean_deg: f64,
+    /// Stem points used by the stem curve.
+    pub n_points: usize,
+    /// Slices whose circle was accepted.
+    pub n_slices: usize,
+    /// Median RMSE of the accepted slice circles (m).
+    pub rmse_m: Option<f64>,
+    /// Arc coverage and circular sd of the slices nearest 1.3 m.
+    pub arc_coverage: Option<f64>,
+    pub circular_sd: Option<f64>,
+    /// Standard error of the DBH from the slice regression (m).
+    pub dbh_se_m: Option<f64>,
+    pub top_seen: bool,
+    /// 0–1: agreement of slices, residuals and coverage.
+    pub quality: f64,
+    /// Why a value is missing or doubtful (empty when all is well).
+    pub note: String,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StemError {
+    #[error("the cloud is empty")]
+    Empty,
+    #[error("{0}")]
+    Terrain(#[from] terrain::dtm::TerrainError),
+}
+
+/// What the inventory found, with the per-point labels for `--write-cloud`.
+#[derive(Debug)]
+pub struct InventoryResult {
+    pub trees: Vec<Tree>,
+    /// Per point: is ground.
+    pub ground: Vec<bool>,
+    /// Per point: tree id of the stem points (0 = none).
+    pub stem_of: Vec<u32>,
+    /// Per point: tree id from the crown segmentation (0 = none).
+    pub tree_of: Vec<u32>,
+    pub height_above_ground: Vec<f64>,
+    pub eps_used: f64,
+    pub candidates: usize,
+}
+
+/// A plot to clip the result to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlotCircle {
+    pub x: f64,
+    pub y: f64,
+    pub r: f64,
+}
+
+/// Runs the whole inventory on a raw (unclassified) cloud.
+pub fn inventory(
+    cloud: &PointCloud,
+    p: &Inventory,
+    progress: &dyn Progress,
+) -> Result<InventoryResult, StemError> {
+    if cloud.is_empty() {
+        return Err(StemError::Empty);
+    }
+    progress.start(5, "inventory");
+    let ground = terrain::csf::csf_ground(cloud, &p.ground);
+    progress.inc(1);
+    let gpts: Vec<[f64; 3]> = (0..cloud.len())
+        .filter(|&i| ground[i])
+        .map(|i| cloud.point(i))
+        .collect();
+    let tin = Tin::from_points(&gpts, 0.2)?;
+    let hag = terrain::normalize(cloud, &tin);
+    progress.inc(1);
+    let b = cloud.bounds();
+    let origin = [b.center()[0], b.center()[1]];
+    let det = detect::detect(cloud, &hag, &ground, origin, p);
+    progress.inc(1);
+    // Stem-zone points, indexed in 2D (local coordinates).
+    let zone: Vec<usize> = (0..cloud.len())
+        .filter(|&i| {
+            !ground[i] && hag[i] >= p.curve.0 - p.slice_thickness && hag[i] <= p.curve.1 + p.slice_thickness
+        })
+        .collect();
+    let zone_xy: Vec<[f64; 2]> = zone
+        .iter()
+        .map(|&i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
+        .collect();
+    let zone_tree = KdTree::build(&zone_xy);
+    let mut stems: Vec<curve::Stem> = det
+        .candidates
+        .iter()
+        .filter_map(|c| curve::stem_curve(cloud, &hag, &zone, &zone_tree, origin, c, p))
+        .collect();
+    curve::remove_duplicates(&mut stems);
+    progress.inc(1);
+    let mut stem_of = vec![0u32; cloud.len()];
+    for (k, s) in stems.iter().enumerate() {
+        for &i in &s.points {
+            stem_of[i] = k as u32 + 1;
+        }
+    }
+    let heights = height::segment(
+        cloud,
+        &hag,
+        &ground,
+        &stem_of,
+        stems.len(),
+        origin,
+        p.height_voxel,
+    );
+    progress.inc(1);
+    progress.finish();
+    let trees = stems
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let (x, y) = (s.x + origin[0], s.y + origin[1]);
+            let h = &heights.trees[k];
+            let mut note = s.note.clone();
+            if h.height.is_none() {
+                push_note(&mut note, "no crown points reached from the stem");
+            } else if !h.top_seen {
+                push_note(&mut note, "top not seen: height is a lower bound");
+            }
+            Tree {
+                tree_id: k as u32 + 1,
+                x,
+                y,
+                z: tin.height(x, y),
+                dbh_m: s.dbh,
+                height_m: h.height,
+                lean_deg: s.lean_deg,
+                n_points: s.points.len(),
+                n_slices: s.n_slices,
+                rmse_m: s.rmse,
+                arc_coverage: s.arc_coverage,
+                circular_sd: s.circular_sd,
+                dbh_se_m: s.dbh_se,
+                top_seen: h.top_seen,
+                quality: s.quality,
+                note,
+            }
+        })
+        .collect();
+    Ok(InventoryResult {
+        trees,
+        ground,
+        stem_of,
+        tree_of: heights.point_tree,
+        height_above_ground: hag,
+        eps_used: det.eps,
+        candidates: det.candidates.len(),
+    })
+}
+
+pub(crate) fn push_note(note: &mut String, s: &str) {
+    if !note.is_empty() {
+        note.push_str("; ");
+    }
+    note.push_str(s);
+}
+
+/// Keeps the trees inside a plot circle and numbers them again from 1.
+pub fn clip_to_plot(trees: &mut Vec<Tree>, plot: &PlotCircle) {
+    trees.retain(|t| (t.x - plot.x).hypot(t.y - plot.y) <= plot.r);
+}
