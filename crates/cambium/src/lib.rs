@@ -5,6 +5,7 @@
 //! whose defaults cite their source. It does no terminal I/O; progress goes through
 //! [`io::Progress`].
 
+pub mod canopy;
 pub mod cloud;
 pub mod cluster;
 pub mod eval;

@@ -78,7 +78,8 @@ pub fn run_ground(a: GroundArgs, ctx: &Ctx) -> anyhow::Result<()> {
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
     let t = std::time::Instant::now();
-    let n = terrain::classify_ground(&mut cloud, &how);
+    let n = terrain::classify_ground(&mut cloud, &how)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
     ctx.say(format!(
         "{} of {} points are ground ({:.1} s)",
         n,
@@ -94,7 +95,7 @@ pub fn run_ground(a: GroundArgs, ctx: &Ctx) -> anyhow::Result<()> {
 pub fn terrain_of(cloud: &mut cambium::PointCloud, csf: &CsfArgs, use_classes: bool) -> anyhow::Result<Tin> {
     let has_ground = cloud.classification.as_ref().is_some_and(|c| c.contains(&2));
     if !(use_classes && has_ground) {
-        terrain::classify_ground(cloud, &csf.strategy()?);
+        terrain::classify_ground(cloud, &csf.strategy()?)?;
     }
     Tin::from_ground(cloud).context("building the terrain model")
 }

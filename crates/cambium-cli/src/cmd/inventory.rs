@@ -105,7 +105,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(pc) = &plot {
         stems::clip_to_plot(&mut trees, pc);
     }
-    cambium::io::table::write_csv(&a.output, &trees)?;
+    cambium::io::table::write_csv(&a.output, stems::TREE_COLUMNS, &trees)?;
     if let Some(w) = &a.write_cloud {
         let c = cloud.classification_mut();
         for i in 0..c.len() {

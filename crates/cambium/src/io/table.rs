@@ -81,10 +81,13 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
     Ok(out)
 }
 
-/// Writes rows that serialise to CSV (a header from the field names), atomically.
-pub fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+/// Writes rows that serialise to CSV under the given header, atomically (the header is written
+/// even when there are no rows).
+pub fn write_csv<T: serde::Serialize>(path: &Path, header: &[&str], rows: &[T]) -> Result<()> {
     super::write_atomic(path, |w| {
-        let mut wr = csv::Writer::from_writer(w);
+        let mut wr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
+        wr.write_record(header)
+            .map_err(|e| Error::format(path, e.to_string()))?;
         for r in rows {
             wr.serialize(r).map_err(|e| Error::format(path, e.to_string()))?;
         }

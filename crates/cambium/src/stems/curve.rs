@@ -18,6 +18,9 @@ pub struct Stem {
     pub dbh: Option<f64>,
     pub dbh_se: Option<f64>,
     pub lean_deg: f64,
+    /// Horizontal drift of the axis per metre of height (the lean as a slope).
+    pub slope_x: f64,
+    pub slope_y: f64,
     pub points: Vec<usize>,
     pub n_slices: usize,
     pub rmse: Option<f64>,
@@ -271,6 +274,8 @@ pub fn stem_curve(
         dbh: ok.then_some(dbh),
         dbh_se: ok.then_some(se),
         lean_deg: lean,
+        slope_x: axis.bx,
+        slope_y: axis.by,
         points,
         n_slices: slices.len(),
         rmse: Some(rmse),

@@ -1,6 +1,8 @@
 //! Tree heights by crown segmentation: vegetation points are voxelised; voxels holding stem
-//! points seed their tree; every other voxel joins the tree it is nearest to along the graph of
-//! touching voxels (multi-source Dijkstra, 26-neighbourhood). A tree's height is its highest
+//! points seed their tree, and so do the occupied voxels up the stem's axis above the fitted
+//! curve (the stem as it enters the crown); every other voxel joins the tree it is nearest to
+//! along the graph of voxels (multi-source Dijkstra over neighbours up to two voxels apart, a
+//! jump over an empty voxel costing extra, so occlusion gaps are bridged). A tree's height is its highest
 //! voxel with at least two points (one stray point is not a top); the top counts as seen when
 //! three or more of the tree's voxels lie within a metre of it.
 
@@ -22,15 +24,26 @@ pub struct Heights {
     pub point_tree: Vec<u32>,
 }
 
+/// A stem's axis in the local frame: position at 1.3 m, drift per metre, radius.
+#[derive(Clone, Copy, Debug)]
+pub struct Axis {
+    pub x: f64,
+    pub y: f64,
+    pub slope_x: f64,
+    pub slope_y: f64,
+    pub r: f64,
+}
+
 pub fn segment(
     cloud: &PointCloud,
     hag: &[f64],
     ground: &[bool],
     stem_of: &[u32],
-    n_trees: usize,
+    axes: &[Axis],
     origin: [f64; 2],
     voxel: f64,
 ) -> Heights {
+    let n_trees = axes.len();
     let n = cloud.len();
     let mut keyed: Vec<([i32; 3], u32)> = (0..n)
         .filter(|&i| !ground[i] && hag[i] > 0.3 && hag[i].is_finite())
@@ -68,6 +81,37 @@ pub fn segment(
         point_voxel.push((*i, v as u32));
     }
     let map: FxHashMap<[i32; 3], u32> = keys.iter().enumerate().map(|(v, k)| (*k, v as u32)).collect();
+    // Up each stem's axis: occupied voxels within reach of the axis seed the tree, until a gap
+    // of more than a metre.
+    for (t, a) in axes.iter().enumerate() {
+        let reach = ((a.r + 0.5 * voxel) / voxel).ceil() as i32;
+        let mut gap = 0.0;
+        let mut kz = (3.0 / voxel).floor() as i32;
+        while gap <= 3.0 && kz < 2000 {
+            let h = (kz as f64 + 0.5) * voxel;
+            let (ax, ay) = (a.x + a.slope_x * (h - 1.3), a.y + a.slope_y * (h - 1.3));
+            let (cx, cy) = ((ax / voxel).floor() as i32, (ay / voxel).floor() as i32);
+            let mut found = false;
+            for dx in -reach..=reach {
+                for dy in -reach..=reach {
+                    if let Some(&v) = map.get(&[cx + dx, cy + dy, kz]) {
+                        let (vx, vy) = (
+                            (cx + dx) as f64 * voxel + 0.5 * voxel,
+                            (cy + dy) as f64 * voxel + 0.5 * voxel,
+                        );
+                        if (vx - ax).hypot(vy - ay) <= a.r + 0.75 * voxel {
+                            found = true;
+                            if seed[v as usize] == 0 {
+                                seed[v as usize] = t as u32 + 1;
+                            }
+                        }
+                    }
+                }
+            }
+            gap = if found { 0.0 } else { gap + voxel };
+            kz += 1;
+        }
+    }
     let mut dist = vec![f32::INFINITY; keys.len()];
     let mut label = vec![0u32; keys.len()];
     let mut heap = BinaryHeap::new();
@@ -78,10 +122,15 @@ pub fn segment(
             heap.push(Reverse((0u32, v as u32)));
         }
     }
-    let offsets: Vec<([i32; 3], f32)> = (-1..=1)
-        .flat_map(|a| (-1..=1).flat_map(move |b| (-1..=1).map(move |c| [a, b, c])))
-        .filter(|o| *o != [0, 0, 0])
-        .map(|o| (o, ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f32).sqrt()))
+    // Neighbours up to two voxels apart; a jump beyond the touching ones costs half again.
+    let offsets: Vec<([i32; 3], f32)> = (-2..=2)
+        .flat_map(|a| (-2..=2).flat_map(move |b| (-2..=2).map(move |c| [a, b, c])))
+        .filter(|o| *o != [0, 0, 0] && o[0] * o[0] + o[1] * o[1] + o[2] * o[2] <= 6)
+        .map(|o| {
+            let d = ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f32).sqrt();
+            let touching = o.iter().all(|v: &i32| v.abs() <= 1);
+            (o, if touching { d } else { 1.5 * d })
+        })
         .collect();
     while let Some(Reverse((d_bits, v))) = heap.pop() {
         let d = f32::from_bits(d_bits);
@@ -140,4 +189,57 @@ pub fn segment(
         point_tree[i as usize] = label[v as usize];
     }
     Heights { trees, point_tree }
+}
+
+/// Sets heights from treetops of the canopy height model: each local maximum goes to the stem
+/// whose axis, extended to the top's height, passes nearest (within 1 m + 8 % of the height),
+/// closest pairs first, one top a stem. Occlusion inside a crown often cuts the voxel graph
+/// between a stem and its own top; the CHM still sees the top, and the axis says whose it is.
+pub fn heights_from_treetops(
+    cloud: &PointCloud,
+    hag: &[f64],
+    ground: &[bool],
+    axes: &[Axis],
+    origin: [f64; 2],
+    heights: &mut Heights,
+) {
+    let idx: Vec<usize> = (0..cloud.len()).filter(|&i| !ground[i] && hag[i] > 2.0).collect();
+    let xs: Vec<f64> = idx.iter().map(|&i| cloud.x[i] - origin[0]).collect();
+    let ys: Vec<f64> = idx.iter().map(|&i| cloud.y[i] - origin[1]).collect();
+    let hs: Vec<f64> = idx.iter().map(|&i| hag[i]).collect();
+    let Some(chm) = crate::canopy::chm_p2r(&xs, &ys, &hs, 0.5) else {
+        return;
+    };
+    let w = crate::canopy::Window::Linear {
+        a: 1.0,
+        b: 0.1,
+        min: 2.0,
+        max: 6.0,
+    };
+    let tops = crate::canopy::local_maxima(&chm, &w, 2.0);
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (ti, t) in tops.iter().enumerate() {
+        for (si, a) in axes.iter().enumerate() {
+            let (ax, ay) = (a.x + a.slope_x * (t.h - 1.3), a.y + a.slope_y * (t.h - 1.3));
+            let d = (t.x - ax).hypot(t.y - ay);
+            if d <= 1.0 + 0.08 * t.h {
+                pairs.push((d, si, ti));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut stem_done = vec![false; axes.len()];
+    let mut top_done = vec![false; tops.len()];
+    for (_, si, ti) in pairs {
+        if stem_done[si] || top_done[ti] {
+            continue;
+        }
+        stem_done[si] = true;
+        top_done[ti] = true;
+        // The top the axis points at is the tree's own: it wins over the voxel graph, which can
+        // both miss the top (a gap) and take a neighbour's crown (touching crowns).
+        let t = &mut heights.trees[si];
+        t.height = Some(tops[ti].h);
+        t.top_seen = true;
+    }
 }

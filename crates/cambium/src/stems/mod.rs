@@ -140,6 +140,26 @@ impl Default for Inventory {
     }
 }
 
+/// Column names of a tree table, in [`Tree`]'s field order.
+pub const TREE_COLUMNS: &[&str] = &[
+    "tree_id",
+    "x",
+    "y",
+    "z",
+    "dbh_m",
+    "height_m",
+    "lean_deg",
+    "n_points",
+    "n_slices",
+    "rmse_m",
+    "arc_coverage",
+    "circular_sd",
+    "dbh_se_m",
+    "top_seen",
+    "quality",
+    "note",
+];
+
 /// One tree of the inventory. Coordinates are in the input's CRS.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Tree {
@@ -176,6 +196,8 @@ pub enum StemError {
     Empty,
     #[error("{0}")]
     Terrain(#[from] terrain::dtm::TerrainError),
+    #[error("{0}")]
+    Ground(#[from] terrain::csf::CsfError),
 }
 
 /// What the inventory found, with the per-point labels for `--write-cloud`.
@@ -211,7 +233,7 @@ pub fn inventory(
         return Err(StemError::Empty);
     }
     progress.start(5, "inventory");
-    let ground = terrain::csf::csf_ground(cloud, &p.ground);
+    let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
     progress.inc(1);
     let gpts: Vec<[f64; 3]> = (0..cloud.len())
         .filter(|&i| ground[i])
@@ -248,15 +270,18 @@ pub fn inventory(
             stem_of[i] = k as u32 + 1;
         }
     }
-    let heights = height::segment(
-        cloud,
-        &hag,
-        &ground,
-        &stem_of,
-        stems.len(),
-        origin,
-        p.height_voxel,
-    );
+    let axes: Vec<height::Axis> = stems
+        .iter()
+        .map(|s| height::Axis {
+            x: s.x,
+            y: s.y,
+            slope_x: s.slope_x,
+            slope_y: s.slope_y,
+            r: s.r_seed,
+        })
+        .collect();
+    let mut heights = height::segment(cloud, &hag, &ground, &stem_of, &axes, origin, p.height_voxel);
+    height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
     progress.inc(1);
     progress.finish();
     let trees = stems
@@ -312,4 +337,35 @@ pub(crate) fn push_note(note: &mut String, s: &str) {
 /// Keeps the trees inside a plot circle and numbers them again from 1.
 pub fn clip_to_plot(trees: &mut Vec<Tree>, plot: &PlotCircle) {
     trees.retain(|t| (t.x - plot.x).hypot(t.y - plot.y) <= plot.r);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tree_columns_match_the_fields() {
+        let t = Tree {
+            tree_id: 1,
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            dbh_m: None,
+            height_m: None,
+            lean_deg: 0.0,
+            n_points: 0,
+            n_slices: 0,
+            rmse_m: None,
+            arc_coverage: None,
+            circular_sd: None,
+            dbh_se_m: None,
+            top_seen: false,
+            quality: 0.0,
+            note: String::new(),
+        };
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(&t).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        assert_eq!(text.lines().next().unwrap(), TREE_COLUMNS.join(","));
+    }
 }

@@ -62,17 +62,33 @@ const DAMPING: f64 = 0.01;
 const GRAVITY: f64 = 0.2;
 const SLOPE_SNAP: f64 = 0.3;
 
+/// The cloth may hold at most this many particles (about 1.6 GB of state).
+pub const MAX_PARTICLES: usize = 50_000_000;
+
+/// Why the cloth cannot be laid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CsfError {
+    #[error("the cloud spans {width:.0} m × {height:.0} m: a {res} m cloth would need {particles} particles (at most {max}); use a coarser --cloth-resolution or crop the cloud")]
+    TooLarge {
+        width: f64,
+        height: f64,
+        res: f64,
+        particles: u128,
+        max: usize,
+    },
+}
+
 /// Per-point ground mask by CSF. Points with non-finite coordinates are not ground.
-pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Vec<bool> {
+pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
     let n = cloud.len();
     if n == 0 {
-        return Vec::new();
+        return Ok(Vec::new());
     }
     let finite: Vec<usize> = (0..n)
         .filter(|&i| cloud.x[i].is_finite() && cloud.y[i].is_finite() && cloud.z[i].is_finite())
         .collect();
     if finite.is_empty() {
-        return vec![false; n];
+        return Ok(vec![false; n]);
     }
     let res = p.cloth_resolution;
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
@@ -87,6 +103,16 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Vec<bool> {
     // Two particles of margin on each side, as the reference implementation.
     let ox = x0 - 2.0 * res;
     let oy = y0 - 2.0 * res;
+    let particles = (((x1 - x0) / res).floor() as u128 + 5) * (((y1 - y0) / res).floor() as u128 + 5);
+    if particles > MAX_PARTICLES as u128 {
+        return Err(CsfError::TooLarge {
+            width: x1 - x0,
+            height: y1 - y0,
+            res,
+            particles,
+            max: MAX_PARTICLES,
+        });
+    }
     let nx = ((x1 - x0) / res).floor() as usize + 5;
     let ny = ((y1 - y0) / res).floor() as usize + 5;
     let np = nx * ny;
@@ -203,7 +229,7 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Vec<bool> {
     for (i, g) in flags {
         ground[i] = g;
     }
-    ground
+    Ok(ground)
 }
 
 /// Fills particles without a point from the nearest filled particle along their row and column,
@@ -320,7 +346,7 @@ mod tests {
     #[test]
     fn separates_ground_from_canopy() {
         let (c, truth) = scene();
-        let g = csf_ground(&c, &Csf::default());
+        let g = csf_ground(&c, &Csf::default()).unwrap();
         let agree = g.iter().zip(&truth).filter(|(a, b)| a == b).count();
         assert!(
             agree as f64 / truth.len() as f64 > 0.995,
@@ -331,10 +357,17 @@ mod tests {
 
     #[test]
     fn empty_and_degenerate() {
-        assert!(csf_ground(&PointCloud::new(), &Csf::default()).is_empty());
+        assert!(csf_ground(&PointCloud::new(), &Csf::default())
+            .unwrap()
+            .is_empty());
         let one = PointCloud::from_xyz(&[[1.0, 2.0, 3.0]]);
-        assert_eq!(csf_ground(&one, &Csf::default()), vec![true]);
+        assert_eq!(csf_ground(&one, &Csf::default()).unwrap(), vec![true]);
+        let far = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e7, 1e7, 0.0]]);
+        assert!(matches!(
+            csf_ground(&far, &Csf::default()),
+            Err(CsfError::TooLarge { .. })
+        ));
         let nan = PointCloud::from_xyz(&[[f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0]]);
-        assert_eq!(csf_ground(&nan, &Csf::default()), vec![false, true]);
+        assert_eq!(csf_ground(&nan, &Csf::default()).unwrap(), vec![false, true]);
     }
 }

@@ -26,7 +26,7 @@ impl Default for Ground {
 }
 
 /// Per-point ground mask.
-pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Vec<bool> {
+pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Result<Vec<bool>, csf::CsfError> {
     match how {
         Ground::Csf(p) => csf::csf_ground(cloud, p),
     }
@@ -34,8 +34,8 @@ pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Vec<bool> {
 
 /// Sets the classification: 2 for ground, 1 (unclassified) for the rest. Returns the number
 /// of ground points.
-pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> usize {
-    let g = ground_mask(cloud, how);
+pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> Result<usize, csf::CsfError> {
+    let g = ground_mask(cloud, how)?;
     let c = cloud.classification_mut();
     let mut n = 0;
     for (v, &is) in c.iter_mut().zip(&g) {
@@ -46,5 +46,5 @@ pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> usize {
             class::UNCLASSIFIED
         };
     }
-    n
+    Ok(n)
 }

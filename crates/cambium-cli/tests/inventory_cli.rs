@@ -1,0 +1,179 @@
+//! `cambium inventory`, `cambium eval`, `cambium ground/dtm/normalize` and `cambium demo` end to
+//! end, including bad input.
+
+use std::path::Path;
+use std::process::Command;
+
+fn cambium(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cambium"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn simulate_inventory_eval_round() {
+    let d = tempfile::tempdir().unwrap();
+    let prefix = d.path().join("plot");
+    let (code, _, err) = cambium(&[
+        "simulate",
+        "--plot-size",
+        "24",
+        "--step-deg",
+        "0.15",
+        "--seed",
+        "3",
+        "-o",
+        s(&prefix),
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let laz = d.path().join("plot.laz");
+    let trees = d.path().join("trees.csv");
+    let cloud_out = d.path().join("labelled.laz");
+    let (code, out, err) = cambium(&[
+        "inventory",
+        s(&laz),
+        "-o",
+        s(&trees),
+        "--write-cloud",
+        s(&cloud_out),
+        "--json",
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(j["trees"].as_u64().unwrap() >= 5, "{out}");
+    let head = std::fs::read_to_string(&trees).unwrap();
+    assert!(head.starts_with("tree_id,x,y,z,dbh_m,height_m,"), "{head}");
+    let plots = d.path().join("plots");
+    let (code, out, err) = cambium(&[
+        "eval",
+        "--detected",
+        s(&trees),
+        "--reference",
+        s(&d.path().join("plot_truth.csv")),
+        "--min-dbh",
+        "0.1",
+        "--plot-center",
+        "0,0",
+        "--plot-radius",
+        "12",
+        "--json",
+        "--plot-dir",
+        s(&plots),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(r["precision"].as_f64().unwrap() >= 0.9, "{out}");
+    assert!(r["recall"].as_f64().unwrap() >= 0.7, "{out}");
+    assert!(r["dbh_rmse_cm"].as_f64().unwrap() < 3.0, "{out}");
+    assert!(plots.join("dbh.svg").exists() && plots.join("stem_map.svg").exists());
+    // The labelled cloud has ground and stem classes and tree ids.
+    let (_, out, _) = cambium(&["info", s(&cloud_out), "--json"]);
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(j["classification_counts"]["2"].as_u64().unwrap() > 0);
+    assert!(j["classification_counts"]["20"].as_u64().unwrap() > 0);
+    // Terrain commands on the same cloud.
+    let dtm = d.path().join("dtm.tif");
+    let (code, _, err) = cambium(&[
+        "dtm",
+        s(&laz),
+        "-o",
+        s(&dtm),
+        "--res",
+        "1",
+        "--collision",
+        "lowest",
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let bytes = std::fs::read(&dtm).unwrap();
+    assert!(&bytes[..2] == b"II" && bytes.len() > 1000);
+    let norm = d.path().join("norm.laz");
+    let (code, _, err) = cambium(&[
+        "normalize",
+        s(&laz),
+        "-o",
+        s(&norm),
+        "--collision",
+        "lowest",
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn bad_inventory_inputs_fail_clearly() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("t.csv");
+    // A single point: no ground.
+    let one = d.path().join("one.xyz");
+    std::fs::write(&one, "x y z\n1 2 3\n").unwrap();
+    let (code, _, err) = cambium(&["inventory", s(&one), "-o", s(&out)]);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("one.xyz") && err.contains("ground") && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // A huge empty extent.
+    let far = d.path().join("far.xyz");
+    std::fs::write(&far, "x y z\n0 0 0\n1 0 0\n0 1 0\n5000000 5000000 0\n").unwrap();
+    let (code, _, err) = cambium(&["inventory", s(&far), "-o", s(&out)]);
+    assert_ne!(code, 0);
+    assert!(err.contains("cloth") && !err.contains("panicked"), "{err}");
+    // NaN in the input.
+    let nan = d.path().join("nan.csv");
+    std::fs::write(&nan, "x,y,z\n0,0,0\nnan,1,1\n").unwrap();
+    let (code, _, err) = cambium(&["inventory", s(&nan), "-o", s(&out)]);
+    assert_ne!(code, 0);
+    assert!(err.contains("line 3"), "{err}");
+    // Bare ground: an empty table, not an error.
+    let bare = d.path().join("bare.xyz");
+    let mut t = String::from("x y z\n");
+    for i in 0..2500 {
+        t.push_str(&format!(
+            "{} {} {}\n",
+            (i % 50) as f64 * 0.2,
+            (i / 50) as f64 * 0.2,
+            0.01 * (i % 7) as f64
+        ));
+    }
+    std::fs::write(&bare, t).unwrap();
+    let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    let table = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(table.lines().count(), 1, "just the header: {table}");
+    assert!(table.starts_with("tree_id,x,y,z,dbh_m,height_m"));
+    // eval with a reference lacking columns.
+    let bad = d.path().join("ref.csv");
+    std::fs::write(&bad, "a,b\n1,2\n").unwrap();
+    let (code, _, err) = cambium(&["eval", "--detected", s(&bad), "--reference", s(&bad)]);
+    assert_ne!(code, 0);
+    assert!(err.contains("no 'x' column"), "{err}");
+}
+
+#[test]
+fn demo_runs_and_reports_against_the_truth() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().join("demo");
+    let (code, out, err) = cambium(&["demo", "--dir", s(&dir), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("precision") && out.contains("DBH") && out.contains("height"),
+        "{out}"
+    );
+    for f in ["plot.laz", "plot_truth.csv", "trees.csv"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+}

@@ -1,0 +1,108 @@
+//! The stem inventory on simulated plots with known truth.
+
+use cambium::eval::{evaluate, EvalParams};
+use cambium::io::table::TreeRow;
+use cambium::io::NoProgress;
+use cambium::stems::{inventory, Inventory};
+use cambium_sim::forest::{self, ForestParams};
+use cambium_sim::sensor::tls::{self, TlsParams};
+
+fn rows_truth(t: &[cambium_sim::trees::TreeTruth]) -> Vec<TreeRow> {
+    t.iter()
+        .map(|t| TreeRow {
+            id: Some(t.tree_id.to_string()),
+            x: t.x,
+            y: t.y,
+            dbh_m: Some(t.dbh_m),
+            height_m: Some(t.height_m),
+        })
+        .collect()
+}
+
+fn rows_found(t: &[cambium::stems::Tree]) -> Vec<TreeRow> {
+    t.iter()
+        .map(|t| TreeRow {
+            id: Some(t.tree_id.to_string()),
+            x: t.x,
+            y: t.y,
+            dbh_m: t.dbh_m,
+            height_m: t.height_m,
+        })
+        .collect()
+}
+
+#[test]
+fn single_scan_tls_plot_with_shrubs_and_lean() {
+    let p = ForestParams {
+        plot_size_m: 30.0,
+        buffer_m: 5.0,
+        density_per_ha: 400.0,
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, 11);
+    let scan = tls::scan(
+        &g.scene,
+        &TlsParams {
+            step_deg: 0.12,
+            ..TlsParams::default()
+        },
+        11,
+    );
+    let cloud = scan.into_cloud([450_000.0, 5_300_000.0, 200.0]);
+    let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
+    let mut truth = rows_truth(&g.trees);
+    for t in &mut truth {
+        t.x += 450_000.0;
+        t.y += 5_300_000.0;
+    }
+    let found = rows_found(&res.trees);
+    let r = evaluate(
+        &found,
+        &truth,
+        &EvalParams {
+            max_dist: 0.75,
+            min_dbh: 0.1,
+            plot: Some((450_000.0, 5_300_000.0, 15.0)),
+        },
+    );
+    eprintln!("{r:?}");
+    assert!(r.precision >= 0.95, "precision {}", r.precision);
+    assert!(r.recall >= 0.8, "recall {}", r.recall);
+    assert!(r.dbh.rmse < 0.025, "DBH RMSE {} m", r.dbh.rmse);
+    assert!(r.dbh.bias.abs() < 0.01, "DBH bias {} m", r.dbh.bias);
+    // Every tree has a DBH or says why not.
+    for t in &res.trees {
+        assert!(t.dbh_m.is_some() || !t.note.is_empty());
+    }
+}
+
+#[test]
+fn degenerate_clouds() {
+    use cambium::PointCloud;
+    // Empty.
+    assert!(inventory(&PointCloud::new(), &Inventory::tls(), &NoProgress).is_err());
+    // One point: no terrain.
+    let one = PointCloud::from_xyz(&[[1.0, 2.0, 3.0]]);
+    let e = inventory(&one, &Inventory::tls(), &NoProgress)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ground"), "{e}");
+    // Bare ground, no trees: an empty table.
+    let pts: Vec<[f64; 3]> = (0..2500)
+        .map(|i| {
+            [
+                (i % 50) as f64 * 0.2,
+                (i / 50) as f64 * 0.2,
+                0.01 * (i % 7) as f64,
+            ]
+        })
+        .collect();
+    let res = inventory(&PointCloud::from_xyz(&pts), &Inventory::tls(), &NoProgress).unwrap();
+    assert!(res.trees.is_empty());
+    // A huge empty extent: a clear error, not an allocation of terabytes.
+    let far = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [5e6, 5e6, 0.0]]);
+    let e = inventory(&far, &Inventory::tls(), &NoProgress)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cloth"), "{e}");
+}
