@@ -59,6 +59,24 @@ impl Default for Csf {
 }
 
 const DAMPING: f64 = 0.01;
+const NEIGHBOURS: [(isize, isize); 16] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (-1, -1),
+    (1, -1),
+    (-1, 1),
+    (2, 0),
+    (-2, 0),
+    (0, 2),
+    (0, -2),
+    (2, 2),
+    (-2, -2),
+    (2, -2),
+    (-2, 2),
+];
 const GRAVITY: f64 = 0.2;
 const SLOPE_SNAP: f64 = 0.3;
 
@@ -113,8 +131,8 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
             max: MAX_PARTICLES,
         });
     }
-    let nx = ((x1 - x0) / res).floor() as usize + 5;
-    let ny = ((y1 - y0) / res).floor() as usize + 5;
+    let nx = ((x1 - x0) / res).floor() as usize + 4;
+    let ny = ((y1 - y0) / res).floor() as usize + 4;
     let np = nx * ny;
     // Collision heights: the (inverted) height of the xy-nearest point.
     let mut ihv = vec![f64::NAN; np];
@@ -134,75 +152,7 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
         }
     }
     fill_scanline(&mut ihv, nx, ny);
-    // Cloth state.
-    let init = top + 0.05 + GRAVITY * p.time_step * p.time_step;
-    let mut pos = vec![init; np];
-    let mut old = vec![init; np];
-    let mut movable = vec![true; np];
-    let dt2 = p.time_step * p.time_step;
-    let single = 1.0 - 0.7f64.powi(p.rigidness as i32);
-    let double = 0.5 * (1.0 - 0.4f64.powi(p.rigidness as i32));
-    let threshold = p.class_threshold / 100.0;
-    for _ in 0..p.iterations {
-        // Gravity (Verlet with damping), in parallel by rows.
-        pos.par_chunks_mut(nx)
-            .zip(old.par_chunks_mut(nx))
-            .zip(movable.par_chunks(nx))
-            .for_each(|((pr, or), mr)| {
-                for k in 0..pr.len() {
-                    if mr[k] {
-                        let t = pr[k];
-                        pr[k] = pr[k] + (pr[k] - or[k]) * (1.0 - DAMPING) - GRAVITY * dt2;
-                        or[k] = t;
-                    }
-                }
-            });
-        // Springs to the right and lower neighbours.
-        for iy in 0..ny {
-            for ix in 0..nx {
-                let a = iy * nx + ix;
-                for b in [
-                    if ix + 1 < nx { Some(a + 1) } else { None },
-                    if iy + 1 < ny { Some(a + nx) } else { None },
-                ]
-                .into_iter()
-                .flatten()
-                {
-                    let d = pos[b] - pos[a];
-                    match (movable[a], movable[b]) {
-                        (true, true) => {
-                            pos[a] += d * double;
-                            pos[b] -= d * double;
-                        }
-                        (true, false) => pos[a] += d * single,
-                        (false, true) => pos[b] -= d * single,
-                        _ => {}
-                    }
-                }
-            }
-        }
-        // Collisions, and the largest move of the still-moving cloth.
-        let max_move = pos
-            .par_iter_mut()
-            .zip(old.par_iter())
-            .zip(movable.par_iter_mut())
-            .zip(ihv.par_iter())
-            .map(|(((p, o), m), h)| {
-                if !*m {
-                    return 0.0;
-                }
-                if *p <= *h {
-                    *p = *h;
-                    *m = false;
-                    return 0.0;
-                }
-                (*p - *o).abs()
-            })
-            .reduce(|| 0.0, f64::max);
-        if max_move != 0.0 && max_move < threshold {
-            break;
-        }
-    }
+    let (mut pos, mut movable) = simulate(&ihv, nx, ny, top + 0.05, p);
     if p.slope_smooth {
         snap_slopes(&mut pos, &mut movable, &ihv, nx, ny);
     }
@@ -232,6 +182,114 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
     Ok(ground)
 }
 
+/// Lets the cloth fall until it rests (or `p.iterations`): returns its heights and which
+/// particles are still free.
+fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>, Vec<bool>) {
+    // The grid is padded with two rings of absent particles, so that neighbour offsets need no
+    // bounds checks. State: 0 stuck, 1 movable, 2 absent.
+    const STUCK: u8 = 0;
+    const FREE: u8 = 1;
+    const ABSENT: u8 = 2;
+    let (px, py) = (nx + 4, ny + 4);
+    let np = px * py;
+    let inner = |k: usize| (k % px) - 2 + ((k / px) - 2) * nx;
+    let mut state = vec![ABSENT; np];
+    let mut pos = vec![init; np];
+    let mut old = vec![init; np];
+    let mut h = vec![f64::NEG_INFINITY; np];
+    for y in 0..ny {
+        for x in 0..nx {
+            let k = (y + 2) * px + x + 2;
+            state[k] = FREE;
+            h[k] = ihv[y * nx + x];
+        }
+    }
+    let offsets: Vec<isize> = NEIGHBOURS.iter().map(|(dx, dy)| dy * px as isize + dx).collect();
+    let dt2 = p.time_step * p.time_step;
+    // As in the reference code, gravity enters as a force scaled by dt² and then as an
+    // acceleration scaled by dt² again.
+    let fall = GRAVITY * dt2 * dt2;
+    let single = 1.0 - 0.7f64.powi(p.rigidness as i32);
+    let double = 0.5 * (1.0 - 0.4f64.powi(p.rigidness as i32));
+    let threshold = p.class_threshold / 100.0;
+    let mut moving: Vec<u32> = (0..np as u32).filter(|&k| state[k as usize] == FREE).collect();
+    let mut active: Vec<u32> = Vec::new();
+    let mut mark = vec![0u32; np];
+    let mut stamp = 0u32;
+    for _ in 0..p.iterations {
+        for &k in &moving {
+            let k = k as usize;
+            let t = pos[k];
+            pos[k] = pos[k] + (pos[k] - old[k]) * (1.0 - DAMPING) - fall;
+            old[k] = t;
+        }
+        // Springs: each particle is tied to its 8 immediate and 8 second neighbours (two cells
+        // away, straight and diagonal) and pulls on each in turn, so every spring acts twice, in
+        // row-major order, as in the reference code. Only particles that are free, or next to a
+        // free one, can change anything: those are visited.
+        active.clear();
+        if moving.len() * 8 > np {
+            // Most of the cloth moves: visit it all.
+            active.extend((0..np as u32).filter(|&k| state[k as usize] != ABSENT));
+        } else {
+            stamp += 1;
+            for &m in &moving {
+                for o in std::iter::once(0).chain(offsets.iter().copied()) {
+                    let j = (m as isize + o) as usize;
+                    if state[j] != ABSENT && mark[j] != stamp {
+                        mark[j] = stamp;
+                        active.push(j as u32);
+                    }
+                }
+            }
+            active.sort_unstable();
+        }
+        for &a in &active {
+            let a = a as usize;
+            let sa = state[a];
+            for &o in &offsets {
+                let b = (a as isize + o) as usize;
+                let sb = state[b];
+                if sb == ABSENT || (sa == STUCK && sb == STUCK) {
+                    continue;
+                }
+                let d = pos[b] - pos[a];
+                if sa == FREE && sb == FREE {
+                    pos[a] += d * double;
+                    pos[b] -= d * double;
+                } else if sa == FREE {
+                    pos[a] += d * single;
+                } else {
+                    pos[b] -= d * single;
+                }
+            }
+        }
+        // The largest move of the free cloth, then collisions.
+        let mut max_move = 0.0f64;
+        for &k in &moving {
+            let k = k as usize;
+            max_move = max_move.max((pos[k] - old[k]).abs());
+            if pos[k] <= h[k] {
+                pos[k] = h[k];
+                state[k] = STUCK;
+            }
+        }
+        moving.retain(|&k| state[k as usize] == FREE);
+        if moving.is_empty() || (max_move != 0.0 && max_move < threshold) {
+            break;
+        }
+    }
+    let mut out_pos = vec![0.0; nx * ny];
+    let mut out_free = vec![false; nx * ny];
+    for k in 0..np {
+        if state[k] != ABSENT {
+            out_pos[inner(k)] = pos[k];
+            out_free[inner(k)] = state[k] == FREE;
+        }
+    }
+    (out_pos, out_free)
+}
+
 /// Fills particles without a point from the nearest filled particle along their row and column,
 /// then by growing from filled neighbours.
 fn fill_scanline(h: &mut [f64], nx: usize, ny: usize) {
@@ -242,24 +300,15 @@ fn fill_scanline(h: &mut [f64], nx: usize, ny: usize) {
             if !src[k].is_nan() {
                 continue;
             }
-            let mut best: Option<(usize, f64)> = None;
-            let mut consider = |d: usize, v: f64| {
-                if !v.is_nan() && best.is_none_or(|(bd, _)| d < bd) {
-                    best = Some((d, v));
-                }
-            };
-            if let Some(d) = (1..=ix).find(|d| !src[k - d].is_nan()) {
-                consider(d, src[k - d]);
-            }
-            if let Some(d) = (1..nx - ix).find(|d| !src[k + d].is_nan()) {
-                consider(d, src[k + d]);
-            }
-            if let Some(d) = (1..=iy).find(|d| !src[k - d * nx].is_nan()) {
-                consider(d, src[k - d * nx]);
-            }
-            if let Some(d) = (1..ny - iy).find(|d| !src[k + d * nx].is_nan()) {
-                consider(d, src[k + d * nx]);
-            }
+            // First value found to the right, then left, then up, then down (the reference
+            // code's order).
+            let found = (1..nx - ix)
+                .map(|d| src[k + d])
+                .find(|v| !v.is_nan())
+                .or_else(|| (1..=ix).map(|d| src[k - d]).find(|v| !v.is_nan()))
+                .or_else(|| (1..=iy).map(|d| src[k - d * nx]).find(|v| !v.is_nan()))
+                .or_else(|| (1..ny - iy).map(|d| src[k + d * nx]).find(|v| !v.is_nan()));
+            let best = found.map(|v| (0usize, v));
             if let Some((_, v)) = best {
                 h[k] = v;
             }
