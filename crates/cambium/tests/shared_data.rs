@@ -222,3 +222,17 @@ fn round_trips_keep_points_and_attributes() {
         assert_same_points(&src, &back, scale, &format!("{name} LAS→PLY→LAS"));
     }
 }
+
+#[test]
+fn default_circle_fit_is_sane_on_lidr_dbh_slice() {
+    // lidR's dbh.laz: a partial stem arc with branch points. Algebraic fits blow up on it (here
+    // 0.69–0.87 m); lidR's RANSAC fit gives 0.289 m.
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("lidr/dbh.laz")).unwrap();
+    let pts: Vec<[f64; 2]> = (0..c.len()).map(|i| [c.x[i], c.y[i]]).collect();
+    let f = cambium::fit::fit_circle(&pts, &cambium::fit::CircleFit::default()).unwrap();
+    let d = 2.0 * f.r;
+    assert!((0.27..=0.31).contains(&d), "diameter {d}");
+    let pratt = cambium::fit::fit_circle(&pts, &cambium::fit::CircleFit::Pratt).unwrap();
+    assert!(2.0 * pratt.r > 0.5, "the algebraic fit is expected to fail here");
+}

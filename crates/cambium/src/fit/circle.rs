@@ -48,6 +48,17 @@ pub enum CircleFit {
     Ransac(Ransac),
 }
 
+impl Default for CircleFit {
+    /// RANSAC that prefers hollow sections, then a geometric refit on its inliers: the fit that
+    /// stays sane on partial arcs with branch or leaf points, where algebraic fits explode.
+    fn default() -> Self {
+        CircleFit::Ransac(Ransac {
+            interior_penalty: 1.0,
+            ..Ransac::default()
+        })
+    }
+}
+
 /// RANSAC settings. Defaults: inlier band of 1.5 cm (3–5 × TLS range noise and bark roughness),
 /// 300 draws (a 95 % chance of one all-inlier triple at 35 % inliers is ~70 draws).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -15,6 +15,10 @@ use std::collections::BinaryHeap;
 pub struct TreeHeight {
     pub height: Option<f64>,
     pub top_seen: bool,
+    /// The voxel graph's answer and the matched treetop's, kept for the final choice.
+    pub from_crown: Option<f64>,
+    pub from_top: Option<f64>,
+    pub note: Option<&'static str>,
 }
 
 #[derive(Clone, Debug)]
@@ -159,6 +163,15 @@ pub fn segment(
         if t == 0 {
             continue;
         }
+        // A crown spreads, but its top stands near the stem's axis: voxels far out to the side
+        // were most likely taken from a neighbour's crown through touching foliage.
+        let a = &axes[t - 1];
+        let (ax, ay) = (a.x + a.slope_x * (top[v] - 1.3), a.y + a.slope_y * (top[v] - 1.3));
+        let k = keys[v];
+        let (vx, vy) = ((k[0] as f64 + 0.5) * voxel, (k[1] as f64 + 0.5) * voxel);
+        if (vx - ax).hypot(vy - ay) > 1.0 + 0.12 * top[v] {
+            continue;
+        }
         best_any[t - 1] = best_any[t - 1].max(top[v]);
         if count[v] >= 2 {
             best[t - 1] = best[t - 1].max(top[v]);
@@ -181,6 +194,9 @@ pub fn segment(
             trees[t] = TreeHeight {
                 height: Some(best[t]),
                 top_seen: near_top[t] >= 3,
+                from_crown: Some(best[t]),
+                from_top: None,
+                note: None,
             };
         }
     }
@@ -236,10 +252,53 @@ pub fn heights_from_treetops(
         }
         stem_done[si] = true;
         top_done[ti] = true;
-        // The top the axis points at is the tree's own: it wins over the voxel graph, which can
-        // both miss the top (a gap) and take a neighbour's crown (touching crowns).
         let t = &mut heights.trees[si];
+        t.from_top = Some(tops[ti].h);
         t.height = Some(tops[ti].h);
         t.top_seen = true;
+    }
+}
+
+/// Settles each tree's height between its two answers with the stand's own height–diameter
+/// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
+/// H = a + b ln(DBH) is fitted robustly to the reliable trees, and a tree whose answers disagree,
+/// or that has only one, takes the answer nearest the curve (and a note when even that is off by
+/// more than three robust standard deviations). With fewer than 8 reliable trees, the treetop
+/// wins over the graph.
+pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
+    let reliable: Vec<(f64, f64)> = heights
+        .trees
+        .iter()
+        .zip(dbh)
+        .filter_map(|(t, d)| match (t.from_crown, t.from_top, d) {
+            (Some(a), Some(b), Some(d)) if (a - b).abs() <= 1.5 && *d > 0.0 => Some((d.ln(), b)),
+            _ => None,
+        })
+        .collect();
+    if reliable.len() < 8 {
+        return;
+    }
+    let (xs, ys): (Vec<f64>, Vec<f64>) = reliable.iter().copied().unzip();
+    let (a, b, _) = super::curve::robust_line(&xs, &ys);
+    let res: Vec<f64> = xs.iter().zip(&ys).map(|(x, y)| (y - a - b * x).abs()).collect();
+    let sd = (1.4826 * super::curve::median(res)).max(0.5);
+    for (t, d) in heights.trees.iter_mut().zip(dbh) {
+        let Some(d) = d.filter(|d| *d > 0.0) else { continue };
+        let pred = a + b * d.ln();
+        let cands: Vec<f64> = [t.from_top, t.from_crown].into_iter().flatten().collect();
+        let Some(best) = cands
+            .iter()
+            .copied()
+            .min_by(|u, v| (u - pred).abs().total_cmp(&(v - pred).abs()))
+        else {
+            continue;
+        };
+        if cands.len() == 2 && (cands[0] - cands[1]).abs() > 1.5 {
+            t.height = Some(best);
+            t.top_seen = t.from_top == Some(best);
+        }
+        if (best - pred).abs() > 3.0 * sd {
+            t.note = Some("height far from the stand's height–diameter curve");
+        }
     }
 }

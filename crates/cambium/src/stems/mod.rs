@@ -282,6 +282,8 @@ pub fn inventory(
         .collect();
     let mut heights = height::segment(cloud, &hag, &ground, &stem_of, &axes, origin, p.height_voxel);
     height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
+    let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
+    height::settle_with_stand_curve(&mut heights, &dbhs);
     progress.inc(1);
     progress.finish();
     let trees = stems
@@ -291,6 +293,9 @@ pub fn inventory(
             let (x, y) = (s.x + origin[0], s.y + origin[1]);
             let h = &heights.trees[k];
             let mut note = s.note.clone();
+            if let Some(n) = h.note {
+                push_note(&mut note, n);
+            }
             if h.height.is_none() {
                 push_note(&mut note, "no crown points reached from the stem");
             } else if !h.top_seen {
