@@ -2,7 +2,7 @@
 
 pub mod circle;
 
-pub use circle::{fit_circle, Circle, CircleFit, Ransac};
+pub use circle::{fit_circle, fit_circle_sampled, Circle, CircleFit, Ransac};
 
 /// Why a fit has no answer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

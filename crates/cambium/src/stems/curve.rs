@@ -6,7 +6,7 @@
 use super::detect::Candidate;
 use super::{push_note, Inventory};
 use crate::cloud::PointCloud;
-use crate::fit::{fit_circle, CircleFit, Ransac};
+use crate::fit::{fit_circle_sampled, Ransac};
 use crate::index::KdTree;
 
 /// A stem, in the local frame.
@@ -143,15 +143,15 @@ pub fn stem_curve(
                     ]
                 })
                 .collect();
-            let how = CircleFit::Ransac(Ransac {
+            let how = Ransac {
                 threshold: p.fit_threshold,
                 iterations: 150,
                 seed: p.seed ^ k as u64,
                 min_r: 0.5 * r0,
                 max_r: 1.8 * r0 + 0.02,
                 interior_penalty: 1.0,
-            });
-            let Ok(circle) = fit_circle(&pts, &how) else {
+            };
+            let Ok(circle) = fit_circle_sampled(&pts, &how, 600) else {
                 continue;
             };
             if (circle.n as f64) < (0.4 * pts.len() as f64).max(8.0)

@@ -8,7 +8,7 @@
 use super::Inventory;
 use crate::cloud::PointCloud;
 use crate::cluster::{dbscan, k_distance_knee, Dbscan};
-use crate::fit::{fit_circle, CircleFit, Ransac};
+use crate::fit::{fit_circle_sampled, Ransac};
 use crate::index::FxHashMap;
 
 /// A stem candidate, in the local frame (coordinates minus the inventory's origin).
@@ -143,15 +143,17 @@ fn detect_band(
             if xy.len() < 3 * p.min_pts {
                 break;
             }
-            let how = CircleFit::Ransac(Ransac {
+            let how = Ransac {
                 threshold: 1.5 * p.fit_threshold,
                 iterations: 250,
                 seed: p.seed ^ round,
                 min_r: 0.5 * p.min_dbh,
                 max_r: 0.5 * p.max_dbh,
                 interior_penalty: 2.0,
-            });
-            let Ok(c) = fit_circle(&xy, &how) else { break };
+            };
+            let Ok(c) = fit_circle_sampled(&xy, &how, 1500) else {
+                break;
+            };
             // A stem's section is hollow: few points well inside the circle.
             let inside = xy
                 .iter()

@@ -233,18 +233,25 @@ pub fn inventory(
         return Err(StemError::Empty);
     }
     progress.start(5, "inventory");
+    let clock = std::time::Instant::now();
+    let lap = |what: &str| tracing::info!(seconds = clock.elapsed().as_secs_f64(), "inventory: {what}");
     let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
+    lap("ground");
     progress.inc(1);
     let gpts: Vec<[f64; 3]> = (0..cloud.len())
         .filter(|&i| ground[i])
         .map(|i| cloud.point(i))
         .collect();
+    lap("ground points");
     let tin = Tin::from_points(&gpts, 0.2)?;
+    lap("TIN");
     let hag = terrain::normalize(cloud, &tin);
+    lap("terrain and heights above ground");
     progress.inc(1);
     let b = cloud.bounds();
     let origin = [b.center()[0], b.center()[1]];
     let det = detect::detect(cloud, &hag, &ground, origin, p);
+    lap("stem candidates");
     progress.inc(1);
     // Stem-zone points, indexed in 2D (local coordinates).
     let zone: Vec<usize> = (0..cloud.len())
@@ -263,6 +270,7 @@ pub fn inventory(
         .filter_map(|c| curve::stem_curve(cloud, &hag, &zone, &zone_tree, origin, c, p))
         .collect();
     curve::remove_duplicates(&mut stems);
+    lap("stem curves");
     progress.inc(1);
     let mut stem_of = vec![0u32; cloud.len()];
     for (k, s) in stems.iter().enumerate() {
@@ -284,6 +292,7 @@ pub fn inventory(
     height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
     let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
     height::settle_with_stand_curve(&mut heights, &dbhs);
+    lap("heights");
     progress.inc(1);
     progress.finish();
     let trees = stems

@@ -162,23 +162,89 @@ impl Tin {
         }
     }
 
+    /// The triangle holding (x, y), found from a vertex hint.
+    fn triangle_at(&self, x: f64, y: f64, hint: Option<FixedVertexHandle>) -> Option<Tri> {
+        let q = Point2::new(x - self.ox, y - self.oy);
+        let PositionInTriangulation::OnFace(f) = self.tri.locate_with_hint(q, hint?) else {
+            return None;
+        };
+        let v = self.tri.face(f).vertices();
+        Some(Tri {
+            p: [0, 1, 2].map(|k| {
+                let p = v[k].position();
+                [p.x, p.y, v[k].data().z]
+            }),
+        })
+    }
+
     /// Ground height at (x, y).
     pub fn height(&self, x: f64, y: f64) -> f64 {
         self.height_hinted(x, y, &mut None)
     }
 
-    /// Ground heights at many positions, in parallel (queries in spatial order run fastest).
+    /// Ground heights at many positions, in parallel. The queries are visited in spatial order
+    /// (serpentine rows of 2 m cells) so that each starts next to the previous one whatever the
+    /// order of the points (a SLAM cloud's is jumpy), and most fall in the previous triangle.
     pub fn heights(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
-        x.par_chunks(4096)
-            .zip(y.par_chunks(4096))
-            .flat_map_iter(|(xs, ys)| {
+        let mut order: Vec<(u64, u32)> = x
+            .par_iter()
+            .zip(y.par_iter())
+            .enumerate()
+            .map(|(i, (&a, &b))| {
+                let cx = ((a - self.ox) / 2.0).floor().clamp(-1e9, 1e9) as i64 + (1 << 31);
+                let cy = ((b - self.oy) / 2.0).floor().clamp(-1e9, 1e9) as i64 + (1 << 31);
+                let cx = if cy & 1 == 1 { (1i64 << 32) - cx } else { cx };
+                (((cy as u64) << 32) | (cx as u64 & 0xffff_ffff), i as u32)
+            })
+            .collect();
+        order.par_sort_unstable();
+        let vals: Vec<(u32, f64)> = order
+            .par_chunks(8192)
+            .flat_map_iter(|chunk| {
                 let mut hint = None;
-                xs.iter()
-                    .zip(ys)
-                    .map(|(&a, &b)| self.height_hinted(a, b, &mut hint))
+                let mut last: Option<Tri> = None;
+                chunk
+                    .iter()
+                    .map(|&(_, i)| {
+                        let (qx, qy) = (x[i as usize], y[i as usize]);
+                        if let Some(z) = last
+                            .as_ref()
+                            .and_then(|t| t.interpolate(qx - self.ox, qy - self.oy))
+                        {
+                            return (i, z);
+                        }
+                        let z = self.height_hinted(qx, qy, &mut hint);
+                        last = self.triangle_at(qx, qy, hint);
+                        (i, z)
+                    })
                     .collect::<Vec<_>>()
             })
-            .collect()
+            .collect();
+        let mut out = vec![0.0; x.len()];
+        for (i, v) in vals {
+            out[i as usize] = v;
+        }
+        out
+    }
+}
+
+/// A triangle of the TIN, for the fast path of repeated queries.
+struct Tri {
+    p: [[f64; 3]; 3],
+}
+
+impl Tri {
+    /// Linear interpolation if (x, y) lies in the triangle (local coordinates).
+    fn interpolate(&self, x: f64, y: f64) -> Option<f64> {
+        let [a, b, c] = self.p;
+        let det = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1]);
+        if det.abs() < 1e-18 {
+            return None;
+        }
+        let l1 = ((b[1] - c[1]) * (x - c[0]) + (c[0] - b[0]) * (y - c[1])) / det;
+        let l2 = ((c[1] - a[1]) * (x - c[0]) + (a[0] - c[0]) * (y - c[1])) / det;
+        let l3 = 1.0 - l1 - l2;
+        (l1 >= 0.0 && l2 >= 0.0 && l3 >= 0.0).then(|| l1 * a[2] + l2 * b[2] + l3 * c[2])
     }
 }
 
