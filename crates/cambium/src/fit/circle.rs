@@ -451,6 +451,35 @@ pub fn quality(p: &[[f64; 2]], (x, y, r): (f64, f64, f64)) -> Circle {
     }
 }
 
+/// RANSAC on at most `max_points` of the points (an even stride through them), then the
+/// inliers among *all* points refitted geometrically: the same answer as RANSAC on everything
+/// for dense slices, at a fraction of the cost.
+pub fn fit_circle_sampled(points: &[[f64; 2]], s: &Ransac, max_points: usize) -> Result<Circle, FitError> {
+    if points.len() <= max_points {
+        return fit_circle(points, &CircleFit::Ransac(*s));
+    }
+    let step = points.len().div_ceil(max_points);
+    let sub: Vec<[f64; 2]> = points.iter().step_by(step).copied().collect();
+    let c = fit_circle(&sub, &CircleFit::Ransac(*s))?;
+    let mut circle = (c.x, c.y, c.r);
+    let mut inliers: Vec<[f64; 2]> = Vec::new();
+    for _ in 0..2 {
+        inliers = points
+            .iter()
+            .copied()
+            .filter(|q| ((q[0] - circle.0).hypot(q[1] - circle.1) - circle.2).abs() <= s.threshold)
+            .collect();
+        if inliers.len() < 3 {
+            return Err(FitError::TooFewPoints {
+                got: inliers.len(),
+                need: 3,
+            });
+        }
+        circle = geometric_refine(&inliers, circle).unwrap_or(circle);
+    }
+    Ok(quality(&inliers, circle))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -541,33 +570,4 @@ mod tests {
         assert!(x.abs() < 1e-12 && y.abs() < 1e-12 && (r - 1.0).abs() < 1e-12);
         assert!(circle_through([0.0, 0.0], [1.0, 1.0], [2.0, 2.0]).is_none());
     }
-}
-
-/// RANSAC on at most `max_points` of the points (an even stride through them), then the
-/// inliers among *all* points refitted geometrically: the same answer as RANSAC on everything
-/// for dense slices, at a fraction of the cost.
-pub fn fit_circle_sampled(points: &[[f64; 2]], s: &Ransac, max_points: usize) -> Result<Circle, FitError> {
-    if points.len() <= max_points {
-        return fit_circle(points, &CircleFit::Ransac(*s));
-    }
-    let step = points.len().div_ceil(max_points);
-    let sub: Vec<[f64; 2]> = points.iter().step_by(step).copied().collect();
-    let c = fit_circle(&sub, &CircleFit::Ransac(*s))?;
-    let mut circle = (c.x, c.y, c.r);
-    let mut inliers: Vec<[f64; 2]> = Vec::new();
-    for _ in 0..2 {
-        inliers = points
-            .iter()
-            .copied()
-            .filter(|q| ((q[0] - circle.0).hypot(q[1] - circle.1) - circle.2).abs() <= s.threshold)
-            .collect();
-        if inliers.len() < 3 {
-            return Err(FitError::TooFewPoints {
-                got: inliers.len(),
-                need: 3,
-            });
-        }
-        circle = geometric_refine(&inliers, circle).unwrap_or(circle);
-    }
-    Ok(quality(&inliers, circle))
 }
