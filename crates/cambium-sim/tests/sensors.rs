@@ -26,6 +26,7 @@ fn tls_noiseless(step: f64) -> tls::TlsParams {
         positions: vec![[0.0, 0.0]],
         step_deg: step,
         range_noise_m: 0.0,
+        bark_roughness_m: 0.0,
         zenith_min_deg: 60.0,
         zenith_max_deg: 120.0,
         ..tls::TlsParams::default()
@@ -179,4 +180,27 @@ fn scan2d_ranges_equal_analytic_ray_circle_distances() {
         }
     }
     assert!(checked > 100);
+}
+
+#[test]
+fn beam_divergence_and_bark_roughness_spread_the_returns() {
+    let scene = Scene::new(
+        Terrain::flat(0.0, [-20.0, -20.0], [20.0, 20.0]),
+        vec![cylinder(6.0, 0.0, 0.15, 1)],
+        vec![],
+    );
+    let mut p = tls_noiseless(0.1);
+    let sharp = tls::scan(&scene, &p, 1);
+    p.beam_divergence_mrad = 3.0;
+    p.bark_roughness_m = 0.004;
+    let soft = tls::scan(&scene, &p, 1);
+    let rmse = |r: &cambium_sim::sensor::Returns| {
+        let pts = slice(r, 1, 1.0, 1.6);
+        fit_circle(&pts, &CircleFit::Geometric).unwrap()
+    };
+    let (a, b) = (rmse(&sharp), rmse(&soft));
+    assert!(a.rmse < 1e-4, "{}", a.rmse);
+    assert!(b.rmse > 1e-3 && b.rmse < 5e-3, "{}", b.rmse);
+    // Roughness has mean zero: the radius stays within a millimetre or two.
+    assert!((b.r - 0.15).abs() < 2e-3, "{}", b.r);
 }

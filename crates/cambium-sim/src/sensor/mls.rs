@@ -25,6 +25,10 @@ pub struct MlsParams {
     pub rotation_hz: f64,
     pub azimuth_step_deg: f64,
     pub range_noise_m: f64,
+    /// Bark roughness: extra range error uniform in ± this on wood (m).
+    pub bark_roughness_m: f64,
+    /// Full beam divergence (mrad); 0 casts one ray along the beam's axis.
+    pub beam_divergence_mrad: f64,
     pub min_range_m: f64,
     pub max_range_m: f64,
     /// SLAM drift: bound of the horizontal position error (m) and of the heading error (deg).
@@ -47,6 +51,8 @@ impl Default for MlsParams {
             range_noise_m: 0.015,
             min_range_m: 0.5,
             max_range_m: 100.0,
+            bark_roughness_m: 0.002,
+            beam_divergence_mrad: 0.0,
             drift_m: 0.03,
             heading_drift_deg: 0.1,
             drift_period_s: 40.0,
@@ -108,11 +114,14 @@ pub fn scan(scene: &Scene, p: &MlsParams, err: &PoseError, seed: u64) -> (Return
                     let t = [ct * s[0] - st * s[2], s[1], st * s[0] + ct * s[2]];
                     let d = [cy * t[0] - sy * t[1], sy * t[0] + cy * t[1], t[2]];
                     let id = ((rev as u64) << 28) | ((a as u64) << 8) | b as u64;
+                    let d = super::diverge(d, 1e-3 * p.beam_divergence_mrad, (seed, id));
                     let ray = Ray { o, d, time };
                     let Some(hit) = scene.cast(&ray, p.min_range_m, p.max_range_m, seed ^ id, 0) else {
                         continue;
                     };
-                    let range = hit.t + p.range_noise_m * normal_f64(seed, id, 1);
+                    let range = hit.t
+                        + p.range_noise_m * normal_f64(seed, id, 1)
+                        + super::bark(&hit, p.bark_roughness_m, (seed, id));
                     let q = at(o, d, range);
                     // Where the SLAM estimate puts the point.
                     let (rx, ry) = (q[0] - truth.x, q[1] - truth.y);

@@ -104,6 +104,35 @@ impl Returns {
     }
 }
 
+/// Extra range error on bark: uniform in ±`roughness` (m) for stem and branch hits, so that a
+/// stem's surface is not a perfect cone (its mean, hence the truth, is unchanged).
+pub fn bark(hit: &crate::scene::Hit, roughness: f64, key: (u64, u64)) -> f64 {
+    use crate::scene::Class;
+    if roughness > 0.0 && matches!(hit.class, Class::Stem | Class::Branch | Class::DeadWood) {
+        roughness * (2.0 * crate::rng::unit_f64(key.0, key.1, 3) - 1.0)
+    } else {
+        0.0
+    }
+}
+
+/// A direction within the cone of a beam's divergence (full angle, radians) around `d`: one
+/// sub-ray of the footprint, drawn from the ray's key.
+pub fn diverge(d: crate::geom::V3, divergence: f64, key: (u64, u64)) -> crate::geom::V3 {
+    if divergence <= 0.0 {
+        return d;
+    }
+    let (u, v) = crate::geom::basis(d);
+    let r = 0.5 * divergence * crate::rng::unit_f64(key.0, key.1, 4).sqrt();
+    let a = std::f64::consts::TAU * crate::rng::unit_f64(key.0, key.1, 5);
+    crate::geom::normalize(crate::geom::add(
+        d,
+        crate::geom::add(
+            crate::geom::scale(u, r * a.cos()),
+            crate::geom::scale(v, r * a.sin()),
+        ),
+    ))
+}
+
 /// Return intensity: reflectance × |cos incidence| with a range fall-off, scaled to 16 bits.
 pub fn intensity(hit: &Hit, d: V3) -> u16 {
     let cos = dot(hit.normal, d).abs().max(0.05);

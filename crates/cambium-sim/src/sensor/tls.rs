@@ -21,6 +21,10 @@ pub struct TlsParams {
     pub zenith_max_deg: f64,
     /// Range noise, one standard deviation (m).
     pub range_noise_m: f64,
+    /// Bark roughness: extra range error uniform in ± this on wood (m).
+    pub bark_roughness_m: f64,
+    /// Full beam divergence (mrad); 0 casts one ray along the beam's axis.
+    pub beam_divergence_mrad: f64,
     pub min_range_m: f64,
     pub max_range_m: f64,
     /// Pulses per second (sets the time stamps).
@@ -38,6 +42,8 @@ impl Default for TlsParams {
             range_noise_m: 0.002,
             min_range_m: 0.5,
             max_range_m: 80.0,
+            bark_roughness_m: 0.002,
+            beam_divergence_mrad: 0.0,
             pulse_rate_hz: 1.0e6,
         }
     }
@@ -63,11 +69,14 @@ pub fn scan(scene: &Scene, p: &TlsParams, seed: u64) -> Returns {
                     let d = [sz * ca, sz * sa, cz];
                     let id = ((k as u64) << 40) | ((i as u64) << 20) | j as u64;
                     let time = t0 + (i * n_zen + j) as f64 / p.pulse_rate_hz;
+                    let d = super::diverge(d, 1e-3 * p.beam_divergence_mrad, (seed, id));
                     let ray = Ray { o, d, time };
                     let Some(hit) = scene.cast(&ray, p.min_range_m, p.max_range_m, seed ^ id, 0) else {
                         continue;
                     };
-                    let range = hit.t + p.range_noise_m * normal_f64(seed, id, 1);
+                    let range = hit.t
+                        + p.range_noise_m * normal_f64(seed, id, 1)
+                        + super::bark(&hit, p.bark_roughness_m, (seed, id));
                     r.push(
                         at(o, d, range),
                         &hit,
