@@ -236,3 +236,19 @@ fn default_circle_fit_is_sane_on_lidr_dbh_slice() {
     let pratt = cambium::fit::fit_circle(&pts, &cambium::fit::CircleFit::Pratt).unwrap();
     assert!(2.0 * pratt.r > 0.5, "the algebraic fit is expected to fail here");
 }
+
+#[test]
+fn stems_of_a_normalised_breast_height_slice() {
+    // FORTLS's diameters.laz: a normalised 1.2–1.4 m slice of a spruce plot.
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("fortls/diameters.laz")).unwrap();
+    let mut p = cambium::stems::Inventory::mls();
+    p.normalized = true;
+    let r = cambium::stems::inventory(&c, &p, &NoProgress).unwrap();
+    assert!(r.trees.len() >= 15, "{} trees", r.trees.len());
+    for t in &r.trees {
+        let d = t.dbh_m.unwrap();
+        assert!((0.08..=0.9).contains(&d), "tree {} DBH {d}", t.tree_id);
+        assert!(t.height_m.is_none() && t.note.contains("slice"));
+    }
+}

@@ -36,6 +36,10 @@ pub struct Args {
     /// DBSCAN ε (m); by default the knee of the k-distance curve.
     #[arg(long)]
     pub eps: Option<f64>,
+    /// The input's z is already height above ground (a normalised cloud or a breast-height
+    /// slice): skip the terrain. A slice thinner than 1 m is measured from the slices it holds.
+    #[arg(long)]
+    pub normalized: bool,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.
     #[arg(long)]
     pub write_cloud: Option<PathBuf>,
@@ -64,6 +68,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let platform: Platform = a.platform.parse().map_err(anyhow::Error::msg)?;
     let mut p = Inventory::for_platform(platform);
     p.seed = a.seed;
+    p.normalized = a.normalized;
     if let Some(b) = &a.band {
         let (lo, hi) = pair(b, "--band")?;
         if !(lo >= 0.0 && hi > lo + 0.05 && hi < 10.0) {

@@ -183,7 +183,7 @@ pub fn stem_curve(
                 inliers,
             });
         }
-        if slices.len() < 3 {
+        if slices.len() < p.min_curve.0.min(3) {
             tracing::debug!(
                 x = c.x,
                 y = c.y,
@@ -197,7 +197,7 @@ pub fn stem_curve(
         // Reject slices whose radius strays from the median (a branch whorl, a shrub).
         let med_r = median(slices.iter().map(|s| s.r).collect());
         slices.retain(|s| (s.r - med_r).abs() <= 0.25 * med_r + 0.01);
-        if slices.len() < 3 {
+        if slices.len() < p.min_curve.0.min(3) {
             return None;
         }
         r0 = med_r;
@@ -207,7 +207,7 @@ pub fn stem_curve(
         axis = Axis { x0, y0, bx, by };
     }
     let span = slices.last().unwrap().h - slices[0].h;
-    if slices.len() < 4 || span < 0.7 {
+    if slices.len() < p.min_curve.0 || span < p.min_curve.1 {
         tracing::debug!(
             x = c.x,
             y = c.y,

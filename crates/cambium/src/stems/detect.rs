@@ -46,7 +46,7 @@ pub fn detect(
     let mut all: Vec<Candidate> = Vec::new();
     let mut eps0 = None;
     for band in bands {
-        if band.1 - band.0 < 0.2 {
+        if band.1 - band.0 < 0.1 {
             continue;
         }
         let d = detect_band(cloud, hag, ground, origin, p, band);

@@ -68,6 +68,18 @@ pub struct Inventory {
     /// Voxel size of the crown segmentation for heights (m).
     pub height_voxel: f64,
     pub seed: u64,
+    /// The cloud's z is already height above ground (a normalised cloud or a breast-height
+    /// slice, as FORTLS and lidR examples ship): no terrain is computed, and when the cloud is
+    /// a thin slice, stems are measured from the slices it has.
+    #[serde(default)]
+    pub normalized: bool,
+    /// Fewest accepted slices, and least vertical span between them (m), for a stem.
+    #[serde(default = "default_min_curve")]
+    pub min_curve: (usize, f64),
+}
+
+fn default_min_curve() -> (usize, f64) {
+    (4, 0.7)
 }
 
 impl Inventory {
@@ -92,6 +104,8 @@ impl Inventory {
             slice_thickness: 0.1,
             height_voxel: 0.25,
             seed: 1,
+            normalized: false,
+            min_curve: default_min_curve(),
         }
     }
 
@@ -235,19 +249,33 @@ pub fn inventory(
     progress.start(5, "inventory");
     let clock = std::time::Instant::now();
     let lap = |what: &str| tracing::info!(seconds = clock.elapsed().as_secs_f64(), "inventory: {what}");
-    let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
-    lap("ground");
-    progress.inc(1);
-    let gpts: Vec<[f64; 3]> = (0..cloud.len())
-        .filter(|&i| ground[i])
-        .map(|i| cloud.point(i))
-        .collect();
-    lap("ground points");
-    let tin = Tin::from_points(&gpts, 0.2)?;
-    lap("TIN");
-    let hag = terrain::normalize(cloud, &tin);
+    let (ground, hag, tin) = if p.normalized {
+        (vec![false; cloud.len()], cloud.z.clone(), None)
+    } else {
+        let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
+        lap("ground");
+        let gpts: Vec<[f64; 3]> = (0..cloud.len())
+            .filter(|&i| ground[i])
+            .map(|i| cloud.point(i))
+            .collect();
+        let tin = Tin::from_points(&gpts, 0.2)?;
+        lap("TIN");
+        let hag = terrain::normalize(cloud, &tin);
+        (ground, hag, Some(tin))
+    };
     lap("terrain and heights above ground");
     progress.inc(1);
+    // A thin slice (a normalised breast-height band) cannot hold a long stem curve.
+    let (zmin, zmax) = hag
+        .iter()
+        .filter(|h| h.is_finite())
+        .fold((f64::MAX, f64::MIN), |(a, b), &h| (a.min(h), b.max(h)));
+    let mut p = p.clone();
+    if p.normalized && zmax - zmin < 1.0 {
+        p.band = (p.band.0.max(zmin), p.band.1.min(zmax));
+        p.min_curve = (1, 0.0);
+    }
+    let p = &p;
     let b = cloud.bounds();
     let origin = [b.center()[0], b.center()[1]];
     let det = detect::detect(cloud, &hag, &ground, origin, p);
@@ -292,6 +320,15 @@ pub fn inventory(
     height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
     let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
     height::settle_with_stand_curve(&mut heights, &dbhs);
+    if p.min_curve.1 == 0.0 {
+        // A slice has no crowns: no heights.
+        for h in &mut heights.trees {
+            *h = height::TreeHeight {
+                note: Some("the input is a thin slice: no height"),
+                ..Default::default()
+            };
+        }
+    }
     lap("heights");
     progress.inc(1);
     progress.finish();
@@ -305,7 +342,7 @@ pub fn inventory(
             if let Some(n) = h.note {
                 push_note(&mut note, n);
             }
-            if h.height.is_none() {
+            if h.height.is_none() && h.note.is_none() {
                 push_note(&mut note, "no crown points reached from the stem");
             } else if !h.top_seen {
                 push_note(&mut note, "top not seen: height is a lower bound");
@@ -314,7 +351,7 @@ pub fn inventory(
                 tree_id: k as u32 + 1,
                 x,
                 y,
-                z: tin.height(x, y),
+                z: tin.as_ref().map_or(0.0, |t| t.height(x, y)),
                 dbh_m: s.dbh,
                 height_m: h.height,
                 lean_deg: s.lean_deg,
