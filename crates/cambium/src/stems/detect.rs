@@ -9,7 +9,6 @@ use super::Inventory;
 use crate::cloud::PointCloud;
 use crate::cluster::{dbscan, k_distance_knee, Dbscan};
 use crate::fit::{fit_circle_sampled, Ransac};
-use crate::index::FxHashMap;
 
 /// A stem candidate, in the local frame (coordinates minus the inventory's origin).
 #[derive(Clone, Debug)]
@@ -43,13 +42,23 @@ pub fn detect(
         (p.band.1 + w, p.band.1 + 2.0 * w),
         ((p.band.0 - w).max(0.3), p.band.0),
     ];
+    // Thin the union of the bands once (one point per voxel), then cut it into bands.
+    let lo = bands.iter().map(|b| b.0).fold(f64::MAX, f64::min);
+    let hi = bands.iter().map(|b| b.1).fold(f64::MIN, f64::max);
+    let thinned = thin(cloud, hag, ground, origin, p.thin, (lo, hi));
     let mut all: Vec<Candidate> = Vec::new();
     let mut eps0 = None;
     for band in bands {
         if band.1 - band.0 < 0.1 {
             continue;
         }
-        let d = detect_band(cloud, hag, ground, origin, p, band);
+        // The breast-height band sets ε (its k-distance knee); the other bands reuse it.
+        let pts: Vec<[f64; 3]> = thinned
+            .iter()
+            .copied()
+            .filter(|q| q[2] >= band.0 && q[2] <= band.1)
+            .collect();
+        let d = detect_band(pts, p, band, eps0);
         eps0.get_or_insert(d.eps);
         for c in d.candidates {
             if all
@@ -66,32 +75,46 @@ pub fn detect(
     }
 }
 
-fn detect_band(
+/// One point per voxel of `size` among the non-ground points with height above ground in
+/// `range`, in the local frame.
+fn thin(
     cloud: &PointCloud,
     hag: &[f64],
     ground: &[bool],
     origin: [f64; 2],
-    p: &Inventory,
-    band: (f64, f64),
-) -> Detection {
-    let mut seen: FxHashMap<[i32; 3], ()> = FxHashMap::default();
-    let mut pts: Vec<[f64; 3]> = Vec::new();
-    for i in 0..cloud.len() {
-        if ground[i] || hag[i] < band.0 || hag[i] > band.1 {
-            continue;
-        }
-        let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
-        let key = [
-            (q[0] / p.thin).floor() as i32,
-            (q[1] / p.thin).floor() as i32,
-            (q[2] / p.thin).floor() as i32,
-        ];
-        if seen.insert(key, ()).is_none() {
-            pts.push(q);
-        }
-    }
+    size: f64,
+    range: (f64, f64),
+) -> Vec<[f64; 3]> {
+    let mut keyed: Vec<([i32; 3], u32)> = (0..cloud.len())
+        .filter(|&i| !ground[i] && hag[i] >= range.0 && hag[i] <= range.1)
+        .map(|i| {
+            let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
+            (
+                [
+                    (q[0] / size).floor() as i32,
+                    (q[1] / size).floor() as i32,
+                    (q[2] / size).floor() as i32,
+                ],
+                i as u32,
+            )
+        })
+        .collect();
+    // Sorting by key (then index) keeps the first point of each voxel, deterministically.
+    keyed.sort_unstable();
+    keyed.dedup_by_key(|e| e.0);
+    keyed
+        .iter()
+        .map(|&(_, i)| {
+            let i = i as usize;
+            [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]]
+        })
+        .collect()
+}
+
+fn detect_band(pts: Vec<[f64; 3]>, p: &Inventory, band: (f64, f64), eps_known: Option<f64>) -> Detection {
     let eps = p
         .eps
+        .or(eps_known)
         .or_else(|| k_distance_knee(&pts, p.min_pts, 20_000))
         .unwrap_or(0.5 * (p.eps_range.0 + p.eps_range.1))
         .clamp(p.eps_range.0, p.eps_range.1);
