@@ -5,6 +5,17 @@
 use crate::cloud::PointCloud;
 use crate::index::VoxelIndex;
 
+/// Comma-separated numbers, e.g. `1.5,2,-3`.
+pub fn parse_numbers(s: &str) -> Result<Vec<f64>, String> {
+    s.split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{t}' is not a number"))
+        })
+        .collect()
+}
+
 /// A horizontal box, optionally bounded in z too.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CropBox {
@@ -15,14 +26,7 @@ pub struct CropBox {
 impl CropBox {
     /// From `xmin,ymin,xmax,ymax` or `xmin,ymin,zmin,xmax,ymax,zmax`.
     pub fn parse(s: &str) -> Result<CropBox, String> {
-        let v: Vec<f64> = s
-            .split(',')
-            .map(|t| {
-                t.trim()
-                    .parse::<f64>()
-                    .map_err(|_| format!("'{t}' is not a number"))
-            })
-            .collect::<Result<_, _>>()?;
+        let v = parse_numbers(s)?;
         let b = match v.len() {
             4 => CropBox {
                 min: [v[0], v[1], f64::NEG_INFINITY],
@@ -60,14 +64,7 @@ pub struct CropCircle {
 impl CropCircle {
     /// From `x,y,r`.
     pub fn parse(s: &str) -> Result<CropCircle, String> {
-        let v: Vec<f64> = s
-            .split(',')
-            .map(|t| {
-                t.trim()
-                    .parse::<f64>()
-                    .map_err(|_| format!("'{t}' is not a number"))
-            })
-            .collect::<Result<_, _>>()?;
+        let v = parse_numbers(s)?;
         if v.len() != 3 {
             return Err(format!("expected x,y,r, got {} values", v.len()));
         }

@@ -199,9 +199,9 @@ fn parse_las_comment(v: &[&str]) -> Option<LasLayout> {
     })
 }
 
-/// Where a PLY property goes in the cloud.
+/// Where a PLY property or a text column goes in the cloud.
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Target {
+pub(crate) enum Target {
     X,
     Y,
     Z,
@@ -219,6 +219,8 @@ enum Target {
     Nir,
     Flags,
     Extra(usize),
+    /// A text column to ignore.
+    Skip,
 }
 
 /// Standard attribute for a column or property name (shared with the text reader).
@@ -247,7 +249,7 @@ pub(crate) fn standard_target(name: &str) -> Option<&'static str> {
     })
 }
 
-fn target_of(std: &str) -> Target {
+pub(crate) fn target_of(std: &str) -> Target {
     match std {
         "x" => Target::X,
         "y" => Target::Y,
@@ -465,6 +467,7 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                     rgb[slot] = c as u16;
                 }
                 Target::Extra(e) => cloud.extra[*e].values.push(v),
+                Target::Skip => {}
             }
         }
         if let Some(c) = cloud.rgb.as_mut() {

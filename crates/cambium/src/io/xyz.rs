@@ -8,7 +8,7 @@
 //! Lines starting with `#` are comments. Parsing runs in parallel over blocks of lines.
 
 use super::error::{Error, Result};
-use super::ply::standard_target;
+use super::ply::{standard_target, target_of as col_of, Target as Col};
 use super::Progress;
 use crate::cloud::{ExtraColumn, PointCloud, ScalarType};
 use rayon::prelude::*;
@@ -45,49 +45,6 @@ fn sniff(line: &str) -> Delim {
         }
     }
     Delim::Whitespace
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Col {
-    X,
-    Y,
-    Z,
-    Intensity,
-    Class,
-    Return,
-    NumReturns,
-    ScanAngle,
-    UserData,
-    SourceId,
-    Gps,
-    Red,
-    Green,
-    Blue,
-    Nir,
-    Flags,
-    Extra(usize),
-    Skip,
-}
-
-fn col_of(std: &str) -> Col {
-    match std {
-        "x" => Col::X,
-        "y" => Col::Y,
-        "z" => Col::Z,
-        "intensity" => Col::Intensity,
-        "classification" => Col::Class,
-        "return_number" => Col::Return,
-        "number_of_returns" => Col::NumReturns,
-        "scan_angle" => Col::ScanAngle,
-        "user_data" => Col::UserData,
-        "point_source_id" => Col::SourceId,
-        "gps_time" => Col::Gps,
-        "red" => Col::Red,
-        "green" => Col::Green,
-        "blue" => Col::Blue,
-        "nir" => Col::Nir,
-        _ => Col::Flags,
-    }
 }
 
 fn is_comment(line: &str) -> bool {
