@@ -63,7 +63,9 @@ impl CsfArgs {
 /// need a larger cloth resolution or rigidness 1 with --slope-smooth.
 #[derive(clap::Args, Debug)]
 pub struct GroundArgs {
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
     pub input: PathBuf,
+    /// File to write (its extension sets the format).
     #[arg(short, long)]
     pub output: PathBuf,
     #[command(flatten)]
@@ -104,7 +106,9 @@ pub fn terrain_of(cloud: &mut cambium::PointCloud, csf: &CsfArgs, use_classes: b
 /// each cell centre, inverse-distance weighting beyond the ground's hull (no holes).
 #[derive(clap::Args, Debug)]
 pub struct DtmArgs {
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
     pub input: PathBuf,
+    /// File to write (its extension sets the format).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Cell size (m).
@@ -154,7 +158,9 @@ pub fn run_dtm(a: DtmArgs, ctx: &Ctx) -> anyhow::Result<()> {
 /// position); the ground class is set, and the original elevation is kept as `z_m` extra bytes.
 #[derive(clap::Args, Debug)]
 pub struct NormalizeArgs {
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
     pub input: PathBuf,
+    /// File to write (its extension sets the format).
     #[arg(short, long)]
     pub output: PathBuf,
     #[arg(long)]

@@ -12,7 +12,8 @@ use std::path::PathBuf;
 ///
 /// Ground by CSF, heights above a TIN, stems found in a breast-height band by DBSCAN and circle
 /// fits, DBH from a robust line through circles in slices from 0.5 to 3 m (robust to a bad slice
-/// and to root flare), height from a crown segmentation grown from the stems. Assumes stems are
+/// and to root flare), height from the treetop the stem's axis points at (canopy height model) or a crown segmentation
+/// grown from the stems, settled by the stand's own height–diameter curve where they disagree. Assumes stems are
 /// roughly circular and visible at 1–3 m; very dense understory, buttresses or forked stems
 /// below 1.3 m lower the quality score, which every row carries with a note.
 ///
@@ -20,9 +21,12 @@ use std::path::PathBuf;
 /// circular_sd,dbh_se_m,top_seen,quality,note (x, y, z in the input's CRS; z is the ground).
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// Raw point cloud of the plot (LAS, LAZ, PLY, XYZ/CSV/TXT).
     pub input: PathBuf,
+    /// Tree table to write (CSV).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Sensor preset: noise, density and breast-height band (tls 1.0–1.6 m, uls 1.05–1.525 m).
     #[arg(long, default_value = "tls", value_parser = ["tls", "mls", "uls"])]
     pub platform: String,
     /// Plot centre `x,y` (with --plot-radius): only trees inside are reported.
