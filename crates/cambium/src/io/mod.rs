@@ -10,6 +10,7 @@ pub mod error;
 pub mod geotiff;
 pub mod las;
 pub mod ply;
+pub mod ros_csv;
 pub mod table;
 pub mod xyz;
 

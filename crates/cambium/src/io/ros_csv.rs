@@ -1,0 +1,278 @@
+//! ROS exports made by `rostopic echo -p` (CSV): `sensor_msgs/LaserScan` scans, and poses from
+//! `geometry_msgs/PoseStamped`, `nav_msgs/Odometry` or a plain `time,x,y,yaw` table. Columns are
+//! found by name, in any order; `%time` is nanoseconds. A range of `inf`, `nan` or 0 is no
+//! return.
+//!
+//! Poses are in the map frame of the SLAM system; a scan's pose is interpolated at its time
+//! (position linearly, yaw along the shorter way round the circle).
+
+use super::error::{Error, Result};
+use std::path::Path;
+
+/// One 2D scan: its time (s) and ranges (m; `f32::INFINITY` = no return).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaserScan {
+    pub time: f64,
+    pub angle_min: f64,
+    pub angle_increment: f64,
+    pub range_min: f64,
+    pub range_max: f64,
+    pub ranges: Vec<f32>,
+}
+
+/// A planar pose in the map frame: time (s), position (m), heading (rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose2 {
+    pub time: f64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
+struct Csv {
+    header: Vec<String>,
+    rows: Vec<(u64, Vec<String>)>,
+}
+
+fn read_csv(path: &Path) -> Result<Csv> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    if text.trim().is_empty() {
+        return Err(Error::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let (_, head) = lines.next().unwrap();
+    let header: Vec<String> = head.split(',').map(|s| s.trim().to_string()).collect();
+    let rows = lines
+        .map(|(k, l)| (k as u64 + 1, l.split(',').map(|s| s.trim().to_string()).collect()))
+        .collect();
+    Ok(Csv { header, rows })
+}
+
+impl Csv {
+    fn col(&self, path: &Path, names: &[&str]) -> Result<usize> {
+        self.find(names).ok_or_else(|| {
+            Error::format(
+                path,
+                format!("no column '{}' (a `rostopic echo -p` export has it)", names[0]),
+            )
+        })
+    }
+    fn find(&self, names: &[&str]) -> Option<usize> {
+        self.header.iter().position(|h| names.iter().any(|n| h == n))
+    }
+}
+
+fn num(path: &Path, line: u64, row: &[String], k: usize, name: &str) -> Result<f64> {
+    let s = row
+        .get(k)
+        .ok_or_else(|| Error::line(path, line, format!("missing column '{name}'")))?;
+    s.parse::<f64>()
+        .map_err(|_| Error::line(path, line, format!("'{s}' in column '{name}' is not a number")))
+}
+
+/// Times: `%time` (ns) or `field.header.stamp` (ns), else a `time` column in seconds.
+fn time_of(path: &Path, line: u64, row: &[String], c: &Csv) -> Result<f64> {
+    if let Some(k) = c.find(&["%time", "field.header.stamp"]) {
+        return Ok(num(path, line, row, k, &c.header[k])? * 1e-9);
+    }
+    let k = c.col(path, &["time", "time_s", "t"])?;
+    num(path, line, row, k, "time")
+}
+
+/// Reads a LaserScan export.
+pub fn read_scans(path: &Path) -> Result<Vec<LaserScan>> {
+    let c = read_csv(path)?;
+    let amin = c.col(path, &["field.angle_min"])?;
+    let ainc = c.col(path, &["field.angle_increment"])?;
+    let rmin = c.find(&["field.range_min"]);
+    let rmax = c.find(&["field.range_max"]);
+    let mut beams: Vec<(usize, usize)> = c
+        .header
+        .iter()
+        .enumerate()
+        .filter_map(|(k, h)| {
+            h.strip_prefix("field.ranges")
+                .and_then(|n| n.parse::<usize>().ok())
+                .map(|n| (n, k))
+        })
+        .collect();
+    if beams.is_empty() {
+        return Err(Error::format(
+            path,
+            "no 'field.ranges0' ... columns: not a sensor_msgs/LaserScan export",
+        ));
+    }
+    beams.sort_unstable();
+    let mut out = Vec::with_capacity(c.rows.len());
+    for (line, row) in &c.rows {
+        let line = *line;
+        let range_min = match rmin {
+            Some(k) => num(path, line, row, k, "field.range_min")?,
+            None => 0.0,
+        };
+        let range_max = match rmax {
+            Some(k) => num(path, line, row, k, "field.range_max")?,
+            None => f64::INFINITY,
+        };
+        let mut ranges = Vec::with_capacity(beams.len());
+        for &(n, k) in &beams {
+            let s = row.get(k).map(String::as_str).unwrap_or("");
+            let v = match s.to_ascii_lowercase().as_str() {
+                "inf" | "+inf" | "-inf" | "nan" | "" => f32::INFINITY,
+                t => t.parse::<f32>().map_err(|_| {
+                    Error::line(
+                        path,
+                        line,
+                        format!("'{s}' in column 'field.ranges{n}' is not a range"),
+                    )
+                })?,
+            };
+            ranges.push(if v > 0.0 && v.is_finite() {
+                v
+            } else {
+                f32::INFINITY
+            });
+        }
+        out.push(LaserScan {
+            time: time_of(path, line, row, &c)?,
+            angle_min: num(path, line, row, amin, "field.angle_min")?,
+            angle_increment: num(path, line, row, ainc, "field.angle_increment")?,
+            range_min,
+            range_max,
+            ranges,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads poses from a PoseStamped or Odometry export, or a `time,x,y,yaw` table; sorted by time.
+pub fn read_poses(path: &Path) -> Result<Vec<Pose2>> {
+    let c = read_csv(path)?;
+    let prefixes = ["field.pose.pose.", "field.pose."];
+    let prefix = prefixes
+        .iter()
+        .find(|p| c.find(&[&format!("{p}position.x")]).is_some());
+    let mut out = Vec::with_capacity(c.rows.len());
+    match prefix {
+        Some(p) => {
+            let names = [
+                "position.x",
+                "position.y",
+                "orientation.x",
+                "orientation.y",
+                "orientation.z",
+                "orientation.w",
+            ]
+            .map(|n| format!("{p}{n}"));
+            let cols: Vec<usize> = names
+                .iter()
+                .map(|n| c.col(path, &[n.as_str()]))
+                .collect::<Result<_>>()?;
+            for (line, row) in &c.rows {
+                let v: Vec<f64> = cols
+                    .iter()
+                    .zip(&names)
+                    .map(|(&k, n)| num(path, *line, row, k, n))
+                    .collect::<Result<_>>()?;
+                let (qx, qy, qz, qw) = (v[2], v[3], v[4], v[5]);
+                let yaw = (2.0 * (qw * qz + qx * qy)).atan2(1.0 - 2.0 * (qy * qy + qz * qz));
+                out.push(Pose2 {
+                    time: time_of(path, *line, row, &c)?,
+                    x: v[0],
+                    y: v[1],
+                    yaw,
+                });
+            }
+        }
+        None => {
+            let (kx, ky, kyaw) = (
+                c.col(path, &["x"])?,
+                c.col(path, &["y"])?,
+                c.col(path, &["yaw", "yaw_rad", "heading"])?,
+            );
+            for (line, row) in &c.rows {
+                out.push(Pose2 {
+                    time: time_of(path, *line, row, &c)?,
+                    x: num(path, *line, row, kx, "x")?,
+                    y: num(path, *line, row, ky, "y")?,
+                    yaw: num(path, *line, row, kyaw, "yaw")?,
+                });
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::format(path, "no poses"));
+    }
+    out.sort_by(|a, b| a.time.total_cmp(&b.time));
+    Ok(out)
+}
+
+/// The pose at time `t`, interpolated between the two poses around it; `None` outside the
+/// poses' time span.
+pub fn pose_at(poses: &[Pose2], t: f64) -> Option<Pose2> {
+    let first = poses.first()?;
+    let last = poses.last()?;
+    if t < first.time || t > last.time {
+        return None;
+    }
+    let k = poses.partition_point(|p| p.time <= t).clamp(1, poses.len() - 1);
+    let (a, b) = (poses[k - 1], poses[k]);
+    let span = b.time - a.time;
+    let f = if span > 0.0 {
+        ((t - a.time) / span).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut dyaw = b.yaw - a.yaw;
+    dyaw = (dyaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    Some(Pose2 {
+        time: t,
+        x: a.x + f * (b.x - a.x),
+        y: a.y + f * (b.y - a.y),
+        yaw: a.yaw + f * dyaw,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(text: &str) -> tempfile::NamedTempFile {
+        use std::io::Write;
+        let mut f = tempfile::Builder::new().suffix(".csv").tempfile().unwrap();
+        f.write_all(text.as_bytes()).unwrap();
+        f
+    }
+
+    #[test]
+    fn scans_and_poses() {
+        let s = tmp("%time,field.header.seq,field.angle_min,field.angle_max,field.angle_increment,field.range_min,field.range_max,field.ranges0,field.ranges1,field.ranges2\n1000000000,0,-1,1,1,0.1,30,2.5,inf,0\n1025000000,1,-1,1,1,0.1,30,nan,3.0,4.0\n");
+        let scans = read_scans(s.path()).unwrap();
+        assert_eq!(scans.len(), 2);
+        assert_eq!(scans[0].ranges, vec![2.5, f32::INFINITY, f32::INFINITY]);
+        assert!((scans[1].time - 1.025).abs() < 1e-12);
+        let p = tmp("%time,field.header.seq,field.pose.position.x,field.pose.position.y,field.pose.position.z,field.pose.orientation.x,field.pose.orientation.y,field.pose.orientation.z,field.pose.orientation.w\n1000000000,0,0,0,0,0,0,0.7071067811865476,0.7071067811865476\n2000000000,1,2,4,0,0,0,1,0\n");
+        let poses = read_poses(p.path()).unwrap();
+        assert!((poses[0].yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        let m = pose_at(&poses, 1.5).unwrap();
+        assert!((m.x - 1.0).abs() < 1e-12 && (m.y - 2.0).abs() < 1e-12);
+        // Yaw goes the short way from 90° to 180°.
+        assert!((m.yaw - 0.75 * std::f64::consts::PI).abs() < 1e-9);
+        assert!(pose_at(&poses, 2.5).is_none());
+    }
+
+    #[test]
+    fn plain_pose_table_and_errors_name_the_column() {
+        let p = tmp("time,x,y,yaw\n0,0,0,3.1\n1,1,0,-3.1\n");
+        let poses = read_poses(p.path()).unwrap();
+        let m = pose_at(&poses, 0.5).unwrap();
+        assert!((m.yaw.abs() - std::f64::consts::PI).abs() < 0.01, "{}", m.yaw);
+        let bad = tmp("%time,field.angle_min,field.ranges0\n0,-1,2\n");
+        let e = read_scans(bad.path()).unwrap_err().to_string();
+        assert!(e.contains("field.angle_increment"), "{e}");
+        let bad = tmp("time,x,y\n0,0,0\n");
+        assert!(read_poses(bad.path()).unwrap_err().to_string().contains("'yaw'"));
+    }
+}
