@@ -1,20 +1,10 @@
 //! Bad input gets one clear line on stderr naming the file, a non-zero exit, no panic, and no
 //! output file left behind.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::cambium;
 
-fn cambium(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cambium"))
-        .args(args)
-        .output()
-        .expect("run cambium");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use std::path::{Path, PathBuf};
 
 /// A small valid LAS file written by cambium itself.
 fn make_las(dir: &Path, name: &str, extended: bool) -> PathBuf {

@@ -1,20 +1,10 @@
 //! `cambium inventory`, `cambium eval`, `cambium ground/dtm/normalize` and `cambium demo` end to
 //! end, including bad input.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
+use common::cambium;
 
-fn cambium(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cambium"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use std::path::Path;
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

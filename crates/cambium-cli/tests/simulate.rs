@@ -1,18 +1,7 @@
 //! `cambium simulate` end to end: every scene and sensor writes its files, deterministically.
 
-use std::process::Command;
-
-fn cambium(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cambium"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::cambium;
 
 #[test]
 fn forest_tls_is_deterministic_and_has_truth() {
