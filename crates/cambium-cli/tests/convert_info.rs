@@ -92,7 +92,19 @@ fn convert_merges_crops_and_subsamples() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["info", "convert"] {
+    for sub in [
+        "info",
+        "convert",
+        "ground",
+        "dtm",
+        "normalize",
+        "inventory",
+        "chm",
+        "treetops",
+        "eval",
+        "simulate",
+        "demo",
+    ] {
         let (code, out, _) = cambium(&[sub, "--help"]);
         assert_eq!(code, 0);
         assert!(out.contains("Usage"), "{sub}: {out}");

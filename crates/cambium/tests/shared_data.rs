@@ -252,3 +252,25 @@ fn stems_of_a_normalised_breast_height_slice() {
         assert!(t.height_m.is_none() && t.note.contains("slice"));
     }
 }
+
+#[test]
+fn treetops_on_lidr_mixed_conifer() {
+    // Normalised ALS with lidR's lmf(ws = 5) defaults (hmin 2 m).
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("lidr/MixedConifer.laz")).unwrap();
+    let tops = cambium::canopy::treetops::local_maxima_points(
+        &c.x,
+        &c.y,
+        &c.z,
+        &cambium::canopy::Window::Fixed(5.0),
+        2.0,
+    );
+    assert!((150..=200).contains(&tops.len()), "{} tops", tops.len());
+    // No two tops closer than the window's radius unless one is strictly lower... every top is
+    // the highest point of its window.
+    for t in &tops {
+        assert!(t.h >= 2.0);
+        let higher = (0..c.len()).any(|i| (c.x[i] - t.x).hypot(c.y[i] - t.y) <= 2.5 && c.z[i] > t.h);
+        assert!(!higher);
+    }
+}

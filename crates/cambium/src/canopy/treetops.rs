@@ -92,3 +92,80 @@ mod tests {
         assert_eq!(local_maxima(&r, &Window::Fixed(30.0), 2.0).len(), 1);
     }
 }
+
+/// Treetops on the points (lidR's `locate_trees(las, lmf(ws, hmin))`): a point is a top when no
+/// point within the window (diameter from its own height) is higher; among equal heights in a
+/// window the first point in input order is the top. `h` is the height above ground.
+pub fn local_maxima_points(x: &[f64], y: &[f64], h: &[f64], w: &Window, hmin: f64) -> Vec<Top> {
+    use rayon::prelude::*;
+    let pts: Vec<[f64; 2]> = x.iter().zip(y).map(|(&a, &b)| [a, b]).collect();
+    let tree = crate::index::KdTree::build(&pts);
+    (0..x.len())
+        .into_par_iter()
+        .filter(|&i| h[i].is_finite() && h[i] >= hmin)
+        .filter(|&i| {
+            let mut top = true;
+            tree.for_each_within(&pts[i], 0.5 * w.diameter(h[i]), |j, _| {
+                if h[j] > h[i] || (h[j] == h[i] && j < i) {
+                    top = false;
+                }
+            });
+            top
+        })
+        .map(|i| Top {
+            x: x[i],
+            y: y[i],
+            h: h[i],
+        })
+        .collect()
+}
+
+impl std::str::FromStr for Window {
+    type Err = String;
+    /// `5` (a fixed 5 m window) or `a + b*h` (e.g. `2 + 0.15*h`), clamped to 0.5–30 m.
+    fn from_str(s: &str) -> Result<Window, String> {
+        let t: String = s.chars().filter(|c| !c.is_whitespace()).collect();
+        if let Ok(d) = t.parse::<f64>() {
+            return if d > 0.0 {
+                Ok(Window::Fixed(d))
+            } else {
+                Err(format!("window {d} m must be positive"))
+            };
+        }
+        let bad = || format!("expected a window in metres or 'a + b*h', got '{s}'");
+        let (mut a, mut b) = (0.0, 0.0);
+        for term in t.replace('-', "+-").split('+').filter(|p| !p.is_empty()) {
+            if let Some(c) = term.strip_suffix("*h") {
+                b += c.parse::<f64>().map_err(|_| bad())?;
+            } else if term == "h" {
+                b += 1.0;
+            } else {
+                a += term.parse::<f64>().map_err(|_| bad())?;
+            }
+        }
+        Ok(Window::Linear {
+            a,
+            b,
+            min: 0.5,
+            max: 30.0,
+        })
+    }
+}
+
+#[cfg(test)]
+mod point_tests {
+    use super::*;
+
+    #[test]
+    fn tops_on_points_and_window_parsing() {
+        let x = [0.0, 1.0, 2.0, 10.0, 10.5];
+        let y = [0.0; 5];
+        let h = [10.0, 12.0, 11.0, 8.0, 8.0];
+        let t = local_maxima_points(&x, &y, &h, &Window::Fixed(5.0), 2.0);
+        assert_eq!(t.len(), 2);
+        assert_eq!((t[0].x, t[1].x), (1.0, 10.0));
+        assert_eq!("5".parse::<Window>().unwrap(), Window::Fixed(5.0));
+        assert_eq!("2 + 0.15*h".parse::<Window>().unwrap().diameter(20.0), 5.0);
+        assert!("2 + x".parse::<Window>().is_err());
+    }
+}
