@@ -46,23 +46,14 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
     let h = heights(&mut cloud, a.normalized, &a.csf)?;
-    let Some(mut r) = canopy::chm_p2r(&cloud.x, &cloud.y, &h, a.res) else {
+    let Some(r) = canopy::chm_p2r(&cloud.x, &cloud.y, &h, a.res) else {
         bail!(
             "{}: no points, or an extent too large for {} m cells",
             a.input.display(),
             a.res
         );
     };
-    r.crs = cloud.crs.clone();
-    cambium::io::geotiff::write(&r, &a.output)?;
-    ctx.say(format!(
-        "wrote a {} × {} CHM at {} m to {}",
-        r.nx,
-        r.ny,
-        a.res,
-        a.output.display()
-    ));
-    Ok(())
+    super::write_raster(r, &cloud.crs, &a.output, "CHM", ctx)
 }
 
 /// Find treetops as local maxima of the points (lidR's locate_trees(lmf())): a point is a top

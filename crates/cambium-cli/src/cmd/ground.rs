@@ -141,17 +141,8 @@ pub fn run_dtm(a: DtmArgs, ctx: &Ctx) -> anyhow::Result<()> {
             cells
         );
     }
-    let mut r = terrain::dtm_raster(&tin, b.min[0], b.min[1], b.max[0], b.max[1], a.res);
-    r.crs = cloud.crs.clone();
-    cambium::io::geotiff::write(&r, &a.output)?;
-    ctx.say(format!(
-        "wrote a {} × {} DTM at {} m to {}",
-        r.nx,
-        r.ny,
-        a.res,
-        a.output.display()
-    ));
-    Ok(())
+    let r = terrain::dtm_raster(&tin, b.min[0], b.min[1], b.max[0], b.max[1], a.res);
+    super::write_raster(r, &cloud.crs, &a.output, "DTM", ctx)
 }
 
 /// Replace z by the height above ground (from the TIN of ground points at each point's own

@@ -58,3 +58,23 @@ impl InputArgs {
         })
     }
 }
+
+/// Writes a raster as GeoTIFF with the cloud's CRS and says so (`what`: "DTM", "CHM").
+pub fn write_raster(
+    mut r: cambium::raster::Raster,
+    crs: &Option<cambium::Crs>,
+    path: &std::path::Path,
+    what: &str,
+    ctx: &Ctx,
+) -> anyhow::Result<()> {
+    r.crs = crs.clone();
+    cambium::io::geotiff::write(&r, path)?;
+    ctx.say(format!(
+        "wrote a {} × {} {what} at {} m to {}",
+        r.nx,
+        r.ny,
+        r.res,
+        path.display()
+    ));
+    Ok(())
+}

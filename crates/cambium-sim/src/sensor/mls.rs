@@ -3,9 +3,8 @@
 //! cloud carries the drift a SLAM system leaves in it.
 
 use super::{intensity, Returns};
-use crate::geom::{at, Ray};
+use crate::geom::at;
 use crate::path::{Path, Pose, PoseError};
-use crate::rng::normal_f64;
 use crate::scene::Scene;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -78,6 +77,13 @@ pub fn default_waypoints(h: f64) -> Vec<[f64; 2]> {
 
 /// The scan, and the true and estimated trajectories (10 Hz).
 pub fn scan(scene: &Scene, p: &MlsParams, err: &PoseError, seed: u64) -> (Returns, Vec<Pose>, Vec<Pose>) {
+    let beam = super::Beam {
+        min_range: p.min_range_m,
+        max_range: p.max_range_m,
+        range_noise: p.range_noise_m,
+        bark_roughness: p.bark_roughness_m,
+        divergence: 1e-3 * p.beam_divergence_mrad,
+    };
     let path = Path::new(&p.waypoints, true, p.speed_mps);
     let revs = (path.duration() * p.rotation_hz).floor() as usize;
     let n_az = (360.0 / p.azimuth_step_deg).round() as usize;
@@ -114,14 +120,9 @@ pub fn scan(scene: &Scene, p: &MlsParams, err: &PoseError, seed: u64) -> (Return
                     let t = [ct * s[0] - st * s[2], s[1], st * s[0] + ct * s[2]];
                     let d = [cy * t[0] - sy * t[1], sy * t[0] + cy * t[1], t[2]];
                     let id = ((rev as u64) << 28) | ((a as u64) << 8) | b as u64;
-                    let d = super::diverge(d, 1e-3 * p.beam_divergence_mrad, (seed, id));
-                    let ray = Ray { o, d, time };
-                    let Some(hit) = scene.cast(&ray, p.min_range_m, p.max_range_m, seed ^ id, 0) else {
+                    let Some((hit, d, range)) = super::fire(scene, o, d, time, &beam, seed, id) else {
                         continue;
                     };
-                    let range = hit.t
-                        + p.range_noise_m * normal_f64(seed, id, 1)
-                        + super::bark(&hit, p.bark_roughness_m, (seed, id));
                     let q = at(o, d, range);
                     // Where the SLAM estimate puts the point.
                     let (rx, ry) = (q[0] - truth.x, q[1] - truth.y);

@@ -133,6 +133,37 @@ pub fn diverge(d: crate::geom::V3, divergence: f64, key: (u64, u64)) -> crate::g
     ))
 }
 
+/// How a terrestrial or mobile scanner's pulse behaves: range window, noise, bark roughness,
+/// beam divergence (full angle, rad).
+#[derive(Clone, Copy, Debug)]
+pub struct Beam {
+    pub min_range: f64,
+    pub max_range: f64,
+    pub range_noise: f64,
+    pub bark_roughness: f64,
+    pub divergence: f64,
+}
+
+/// Fires one pulse along `d` from `o` at `time`: the hit, the (diverged) direction and the
+/// measured range, all noise drawn from the pulse's key.
+pub fn fire(
+    scene: &crate::scene::Scene,
+    o: crate::geom::V3,
+    d: crate::geom::V3,
+    time: f64,
+    beam: &Beam,
+    seed: u64,
+    id: u64,
+) -> Option<(Hit, crate::geom::V3, f64)> {
+    let d = diverge(d, beam.divergence, (seed, id));
+    let ray = crate::geom::Ray { o, d, time };
+    let hit = scene.cast(&ray, beam.min_range, beam.max_range, seed ^ id, 0)?;
+    let range = hit.t
+        + beam.range_noise * crate::rng::normal_f64(seed, id, 1)
+        + bark(&hit, beam.bark_roughness, (seed, id));
+    Some((hit, d, range))
+}
+
 /// Return intensity: reflectance × |cos incidence| with a range fall-off, scaled to 16 bits.
 pub fn intensity(hit: &Hit, d: V3) -> u16 {
     let cos = dot(hit.normal, d).abs().max(0.05);

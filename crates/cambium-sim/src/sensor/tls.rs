@@ -2,8 +2,7 @@
 //! and zenith by a fixed angle, one return a pulse, Gaussian range noise.
 
 use super::{intensity, Returns};
-use crate::geom::{at, Ray};
-use crate::rng::normal_f64;
+use crate::geom::at;
 use crate::scene::Scene;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -51,6 +50,13 @@ impl Default for TlsParams {
 
 /// Scans the scene from every position.
 pub fn scan(scene: &Scene, p: &TlsParams, seed: u64) -> Returns {
+    let beam = super::Beam {
+        min_range: p.min_range_m,
+        max_range: p.max_range_m,
+        range_noise: p.range_noise_m,
+        bark_roughness: p.bark_roughness_m,
+        divergence: 1e-3 * p.beam_divergence_mrad,
+    };
     let mut all = Returns::default();
     let n_az = (360.0 / p.step_deg).round() as usize;
     let n_zen = ((p.zenith_max_deg - p.zenith_min_deg) / p.step_deg).round() as usize + 1;
@@ -69,14 +75,9 @@ pub fn scan(scene: &Scene, p: &TlsParams, seed: u64) -> Returns {
                     let d = [sz * ca, sz * sa, cz];
                     let id = ((k as u64) << 40) | ((i as u64) << 20) | j as u64;
                     let time = t0 + (i * n_zen + j) as f64 / p.pulse_rate_hz;
-                    let d = super::diverge(d, 1e-3 * p.beam_divergence_mrad, (seed, id));
-                    let ray = Ray { o, d, time };
-                    let Some(hit) = scene.cast(&ray, p.min_range_m, p.max_range_m, seed ^ id, 0) else {
+                    let Some((hit, d, range)) = super::fire(scene, o, d, time, &beam, seed, id) else {
                         continue;
                     };
-                    let range = hit.t
-                        + p.range_noise_m * normal_f64(seed, id, 1)
-                        + super::bark(&hit, p.bark_roughness_m, (seed, id));
                     r.push(
                         at(o, d, range),
                         &hit,
