@@ -61,6 +61,20 @@ fn box_d2<const D: usize>(lo: &[f64; D], hi: &[f64; D], q: &[f64; D]) -> (f64, f
     (near, far)
 }
 
+/// Squared distances between the nearest and the farthest points of two boxes.
+#[inline]
+fn box_box_d2<const D: usize>(alo: &[f64; D], ahi: &[f64; D], blo: &[f64; D], bhi: &[f64; D]) -> (f64, f64) {
+    let mut near = 0.0;
+    let mut far = 0.0;
+    for k in 0..D {
+        let n = (blo[k] - ahi[k]).max(alo[k] - bhi[k]).max(0.0);
+        near += n * n;
+        let f = (bhi[k] - alo[k]).max(ahi[k] - blo[k]);
+        far += f * f;
+    }
+    (near, far)
+}
+
 #[inline]
 fn box_near_d2<const D: usize>(lo: &[f64; D], hi: &[f64; D], q: &[f64; D]) -> f64 {
     let mut near = 0.0;
@@ -183,18 +197,77 @@ impl<const D: usize> KdTree<D> {
 
     /// For every indexed point, how many indexed points (itself included) lie within `r`.
     /// Indexed by the points' original indices; non-indexed points get 0. Runs in parallel.
+    ///
+    /// The points of one leaf are counted together (a dual-tree count, after Gray & Moore
+    /// 2001): one walk of the tree from the leaf's box settles every node wholly within `r` of
+    /// all its points, or wholly beyond; each point then tests only the leaves left straddling
+    /// — in dense clouds the walk from the root was most of the time.
     pub fn count_within_each(&self, r: f64, n_original: usize) -> Vec<u32> {
-        let counts: Vec<u32> = self
-            .pts
-            .par_iter()
-            .with_min_len(1024)
-            .map(|p| self.count_within(p, r) as u32)
-            .collect();
         let mut out = vec![0u32; n_original];
-        for (j, &c) in counts.iter().enumerate() {
-            out[self.ids[j] as usize] = c;
+        if self.nodes.is_empty() || r.is_nan() || r < 0.0 {
+            return out;
+        }
+        let r2 = r * r;
+        let leaves: Vec<u32> = (0..self.nodes.len() as u32)
+            .filter(|&i| self.nodes[i as usize].left == 0)
+            .collect();
+        let per_leaf: Vec<Vec<u32>> = leaves
+            .par_iter()
+            .with_min_len(16)
+            .map_init(Vec::new, |partial, &li| self.count_leaf(li, r2, partial))
+            .collect();
+        for (&li, counts) in leaves.iter().zip(&per_leaf) {
+            let n = &self.nodes[li as usize];
+            for (j, &c) in (n.start as usize..n.end as usize).zip(counts) {
+                out[self.ids[j] as usize] = c;
+            }
         }
         out
+    }
+
+    fn count_leaf(&self, leaf: u32, r2: f64, partial: &mut Vec<([f64; D], [f64; D], u32, u32)>) -> Vec<u32> {
+        let ql = &self.nodes[leaf as usize];
+        partial.clear();
+        let mut full = 0u32;
+        let mut stack = [0u32; 64];
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let n = &self.nodes[stack[top] as usize];
+            let (near, far) = box_box_d2(&ql.lo, &ql.hi, &n.lo, &n.hi);
+            if near > r2 {
+                continue;
+            }
+            if far <= r2 {
+                full += n.end - n.start;
+            } else if n.left == 0 {
+                partial.push((n.lo, n.hi, n.start, n.end));
+            } else {
+                stack[top] = n.right;
+                stack[top + 1] = n.left;
+                top += 2;
+            }
+        }
+        self.pts[ql.start as usize..ql.end as usize]
+            .iter()
+            .map(|q| {
+                let mut c = full;
+                for (lo, hi, start, end) in partial.iter() {
+                    let (near, far) = box_d2(lo, hi, q);
+                    if near > r2 {
+                        continue;
+                    }
+                    if far <= r2 {
+                        c += end - start;
+                    } else {
+                        for p in &self.pts[*start as usize..*end as usize] {
+                            c += (d2(p, q) <= r2) as u32;
+                        }
+                    }
+                }
+                c
+            })
+            .collect()
     }
 
     /// The nearest point to `q`: `(index, distance)`.
