@@ -84,6 +84,19 @@ struct Profile {
     flare: f64,
 }
 
+impl TreeTruth {
+    /// As a row of a reference tree table (scene coordinates).
+    pub fn row(&self) -> cambium::io::table::TreeRow {
+        cambium::io::table::TreeRow {
+            id: Some(self.tree_id.to_string()),
+            x: self.x,
+            y: self.y,
+            dbh_m: Some(self.dbh_m),
+            height_m: Some(self.height_m),
+        }
+    }
+}
+
 impl Profile {
     fn shape(&self, s: f64) -> f64 {
         let taper = ((self.len - s).max(0.0) / (self.len - self.s_bh)).powf(self.exponent);

@@ -7,30 +7,6 @@ use cambium::stems::{inventory, Inventory};
 use cambium_sim::forest::{self, ForestParams};
 use cambium_sim::sensor::tls::{self, TlsParams};
 
-fn rows_truth(t: &[cambium_sim::trees::TreeTruth]) -> Vec<TreeRow> {
-    t.iter()
-        .map(|t| TreeRow {
-            id: Some(t.tree_id.to_string()),
-            x: t.x,
-            y: t.y,
-            dbh_m: Some(t.dbh_m),
-            height_m: Some(t.height_m),
-        })
-        .collect()
-}
-
-fn rows_found(t: &[cambium::stems::Tree]) -> Vec<TreeRow> {
-    t.iter()
-        .map(|t| TreeRow {
-            id: Some(t.tree_id.to_string()),
-            x: t.x,
-            y: t.y,
-            dbh_m: t.dbh_m,
-            height_m: t.height_m,
-        })
-        .collect()
-}
-
 #[test]
 fn single_scan_tls_plot_with_shrubs_and_lean() {
     let p = ForestParams {
@@ -50,12 +26,12 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
     );
     let cloud = scan.into_cloud([450_000.0, 5_300_000.0, 200.0]);
     let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
-    let mut truth = rows_truth(&g.trees);
+    let mut truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     for t in &mut truth {
         t.x += 450_000.0;
         t.y += 5_300_000.0;
     }
-    let found = rows_found(&res.trees);
+    let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
     let r = evaluate(
         &found,
         &truth,

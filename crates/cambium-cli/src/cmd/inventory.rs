@@ -17,8 +17,14 @@ use std::path::PathBuf;
 /// roughly circular and visible at 1–3 m; very dense understory, buttresses or forked stems
 /// below 1.3 m lower the quality score, which every row carries with a note.
 ///
+/// With --platform tls, a slice seen from one side is measured across its silhouette (a
+/// calliper reading), which an elliptical stem errs on a third as much as the visible arc's
+/// curvature. A height far off the stand's height–diameter curve, or a lower bound below it,
+/// is replaced by the curve's (height_source = curve).
+///
 /// Output columns: tree_id,x,y,z,dbh_m,height_m,lean_deg,n_points,n_slices,rmse_m,arc_coverage,
-/// circular_sd,dbh_se_m,top_seen,quality,note (x, y, z in the input's CRS; z is the ground).
+/// circular_sd,dbh_se_m,top_seen,height_source,quality,note (x, y, z in the input's CRS; z is
+/// the ground; height_source crown|treetop|curve).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Raw point cloud of the plot (LAS, LAZ, PLY, XYZ/CSV/TXT).

@@ -167,7 +167,11 @@ pub fn stem_curve(
                 })
                 .map(|(&i, _)| i)
                 .collect();
-            let d = 2.0 * circle.r;
+            let d = p
+                .caliper
+                .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
+                .flatten()
+                .unwrap_or(2.0 * circle.r);
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -286,6 +290,61 @@ pub fn stem_curve(
     })
 }
 
+/// The stem's width across the line of sight of a one-sided view (a calliper reading), when the
+/// slice shows both edges of the silhouette; `None` otherwise.
+///
+/// From one side, a circle fitted to the visible arc of a slightly elliptical stem takes the
+/// curvature there, between b²/a and a²/b: ±15 % at a/b = 1.1. The silhouette's width lies
+/// between 2b and 2a and, over viewing directions, averages to the perimeter over π — the tape
+/// diameter (Cauchy's formula for convex sections) — so it errs a third as much. The outermost
+/// hits lie on average half a beam spacing inside each edge; the spacing is the median gap
+/// between distinct lateral positions of the hits.
+fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
+    let band = 0.15 * r + 0.005;
+    let near: Vec<[f64; 2]> = pts
+        .iter()
+        .map(|q| [q[0] - c[0], q[1] - c[1]])
+        .filter(|q| (q[0].hypot(q[1]) - r).abs() <= band)
+        .collect();
+    if near.len() < 10 {
+        return None;
+    }
+    // The visible side faces the scanner: the mean direction of the hits.
+    let (sx, sy) = near.iter().fold((0.0, 0.0), |(a, b), q| {
+        let n = q[0].hypot(q[1]).max(1e-12);
+        (a + q[0] / n, b + q[1] / n)
+    });
+    let resultant = sx.hypot(sy) / near.len() as f64;
+    // A one-sided view: hits within about a half circle (a full ring has a resultant near 0).
+    if resultant < 0.45 {
+        return None;
+    }
+    let m = [sx / sx.hypot(sy), sy / sx.hypot(sy)];
+    let u = [-m[1], m[0]];
+    let mut t: Vec<(f64, f64)> = near
+        .iter()
+        .map(|q| (q[0] * u[0] + q[1] * u[1], q[0] * m[0] + q[1] * m[1]))
+        .collect();
+    t.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (lo, hi) = (t[0], t[t.len() - 1]);
+    // Both edges seen: the outermost hits lie near the tangent points (little depth), not
+    // cut short by an occluder on the front of the arc.
+    if lo.1 > 0.45 * r || hi.1 > 0.45 * r {
+        return None;
+    }
+    let mut gaps: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .filter(|g| *g > 0.002)
+        .collect();
+    if gaps.len() < 4 {
+        return None;
+    }
+    let k = gaps.len() / 2;
+    let s = *gaps.select_nth_unstable_by(k, f64::total_cmp).1;
+    Some(hi.0 - lo.0 + s)
+}
+
 /// Drops stems found twice (two clusters of one stem): of stems closer than their radii, the
 /// one with more slices stays.
 pub fn remove_duplicates(stems: &mut Vec<Stem>) {
@@ -379,5 +438,69 @@ mod tests {
         y[3] = 0.5;
         let (a, b, _) = robust_line(&x, &y);
         assert!((a - 0.3).abs() < 1e-6 && (b + 0.01).abs() < 1e-5, "{a} {b}");
+    }
+
+    /// Hits of parallel rays from -y, `spacing` apart, on the near side of an ellipse with
+    /// semi-axes a (along x) and b, rotated by `rot`; the first ray at `phase` × spacing.
+    fn one_sided(a: f64, b: f64, rot: f64, spacing: f64, phase: f64) -> Vec<[f64; 2]> {
+        let (s, c) = rot.sin_cos();
+        let mut out = Vec::new();
+        let mut t = -1.0 + phase * spacing;
+        while t < 1.0 {
+            // Ray x = t, coming from y = -inf: nearest intersection with the rotated ellipse.
+            let mut best: Option<f64> = None;
+            for k in 0..20_000 {
+                let th = k as f64 / 20_000.0 * std::f64::consts::TAU;
+                let (ex, ey) = (a * th.cos(), b * th.sin());
+                let (x, y) = (c * ex - s * ey, s * ex + c * ey);
+                if (x - t).abs() < 2e-4 && best.is_none_or(|v| y < v) {
+                    best = Some(y);
+                }
+            }
+            if let Some(y) = best {
+                for z in 0..3 {
+                    // Three rows of the slice share the column.
+                    out.push([t, y + 1e-4 * z as f64]);
+                }
+            }
+            t += spacing;
+        }
+        out
+    }
+
+    #[test]
+    fn calliper_reads_the_silhouette_of_a_one_sided_view() {
+        // A circle: the width is its diameter, within a fraction of the beam spacing.
+        let pts = one_sided(0.15, 0.15, 0.0, 0.006, 0.37);
+        let d = caliper_diameter(&pts, [0.0, 0.0], 0.15).unwrap();
+        assert!((d - 0.30).abs() < 0.003, "{d}");
+        // An ellipse seen end-on (along its long axis): the arc's curvature says b²/a, the
+        // silhouette 2b; the tape diameter lies between 2b and 2a.
+        let (a, b): (f64, f64) = (0.165, 0.15);
+        // Ramanujan's perimeter over π.
+        let tape = 3.0 * (a + b) - ((3.0 * a + b) * (a + 3.0 * b)).sqrt();
+        let pts = one_sided(b, a, 0.0, 0.006, 0.5);
+        // The arc's circle: curvature radius b²/a, centred that far behind the near vertex.
+        let d = caliper_diameter(&pts, [0.0, -a + b * b / a], b * b / a).unwrap();
+        assert!((d - 2.0 * b).abs() < 0.004, "{d}");
+        assert!(
+            (d - tape).abs() < (2.0 * b * b / a - tape).abs() / 2.0,
+            "{d} vs tape {tape}"
+        );
+        // A full ring (several viewpoints) and too few points: no calliper reading.
+        let ring: Vec<[f64; 2]> = (0..60)
+            .map(|k| {
+                let t = k as f64 * 0.1047;
+                [0.15 * t.cos(), 0.15 * t.sin()]
+            })
+            .collect();
+        assert!(caliper_diameter(&ring, [0.0, 0.0], 0.15).is_none());
+        assert!(caliper_diameter(&pts[..6], [0.0, 0.0], 0.15).is_none());
+        // An edge hidden by an occluder in front: the outermost hit is not at the tangent.
+        let cut: Vec<[f64; 2]> = one_sided(0.15, 0.15, 0.0, 0.006, 0.0)
+            .into_iter()
+            .filter(|q| q[0] < 0.09)
+            .collect();
+        assert!(caliper_diameter(&cut, [0.0, 0.0], 0.15).is_none());
     }
 }

@@ -19,6 +19,8 @@ pub struct TreeHeight {
     pub from_crown: Option<f64>,
     pub from_top: Option<f64>,
     pub note: Option<&'static str>,
+    /// The height is the stand curve's prediction, not a measurement.
+    pub modelled: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -197,6 +199,7 @@ pub fn segment(
                 from_crown: Some(best[t]),
                 from_top: None,
                 note: None,
+                modelled: false,
             };
         }
     }
@@ -262,9 +265,11 @@ pub fn heights_from_treetops(
 /// Settles each tree's height between its two answers with the stand's own height–diameter
 /// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
 /// H = a + b ln(DBH) is fitted robustly to the reliable trees, and a tree whose answers disagree,
-/// or that has only one, takes the answer nearest the curve (and a note when even that is off by
-/// more than three robust standard deviations). With fewer than 8 reliable trees, the treetop
-/// wins over the graph.
+/// or that has only one, takes the answer nearest the curve. When even that is off the curve by
+/// more than three robust standard deviations, or is a lower bound (top not seen) below it, the
+/// tree takes the curve's height, marked as modelled — as an inventory predicts the heights of
+/// trees it could not measure from its height–diameter model. With fewer than 8 reliable trees,
+/// the treetop wins over the graph and nothing is modelled.
 pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
     let reliable: Vec<(f64, f64)> = heights
         .trees
@@ -297,8 +302,77 @@ pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
             t.height = Some(best);
             t.top_seen = t.from_top == Some(best);
         }
-        if (best - pred).abs() > 3.0 * sd {
-            t.note = Some("height far from the stand's height–diameter curve");
+        let measured = t.height.unwrap_or(best);
+        if (measured - pred).abs() > 3.0 * sd {
+            // Neither answer is credible: a neighbour's crown above, or a gap in the graph.
+            t.height = Some(pred);
+            t.modelled = true;
+            t.note = Some("measured height far from the stand's height–diameter curve: the curve's used");
+        } else if !t.top_seen && measured < pred {
+            // A lower bound under the curve: the curve is the better guess, and above the bound.
+            t.height = Some(pred);
+            t.modelled = true;
+            t.note = Some("top not seen: height from the stand's height–diameter curve");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn measured(crown: f64, top: Option<f64>, seen: bool) -> TreeHeight {
+        TreeHeight {
+            height: Some(top.unwrap_or(crown)),
+            top_seen: seen,
+            from_crown: Some(crown),
+            from_top: top,
+            note: None,
+            modelled: false,
+        }
+    }
+
+    #[test]
+    fn heights_far_off_the_stand_curve_or_lower_bounds_below_it_take_the_curve() {
+        // Ten reliable trees on H = 5 + 6 ln(100 D) ± 0.3 m.
+        let curve = |d: f64| 5.0 + 6.0 * (100.0 * d).ln();
+        let mut dbh: Vec<Option<f64>> = (0..10).map(|k| Some(0.15 + 0.03 * k as f64)).collect();
+        let mut trees: Vec<TreeHeight> = dbh
+            .iter()
+            .enumerate()
+            .map(|(k, d)| {
+                let h = curve(d.unwrap()) + if k % 2 == 0 { 0.3 } else { -0.3 };
+                measured(h + 0.2, Some(h), true)
+            })
+            .collect();
+        // A neighbour's crown above the top, with no treetop: far off, the curve's used.
+        dbh.push(Some(0.3));
+        trees.push(measured(curve(0.3) + 9.0, None, true));
+        // Top not seen, the measurement a lower bound 6 m below: the curve, which is above it.
+        dbh.push(Some(0.25));
+        trees.push(measured(curve(0.25) - 6.0, None, false));
+        // Top not seen but above the curve: the lower bound stays.
+        dbh.push(Some(0.2));
+        trees.push(measured(curve(0.2) + 0.5, None, false));
+        let mut h = Heights {
+            trees,
+            point_tree: Vec::new(),
+        };
+        settle_with_stand_curve(&mut h, &dbh);
+        for t in &h.trees[..10] {
+            assert!(!t.modelled);
+        }
+        let far = &h.trees[10];
+        assert!(
+            far.modelled && (far.height.unwrap() - curve(0.3)).abs() < 0.5,
+            "{far:?}"
+        );
+        let low = &h.trees[11];
+        assert!(
+            low.modelled && (low.height.unwrap() - curve(0.25)).abs() < 0.5,
+            "{low:?}"
+        );
+        let above = &h.trees[12];
+        assert!(!above.modelled && (above.height.unwrap() - curve(0.2) - 0.5).abs() < 1e-9);
     }
 }

@@ -76,6 +76,11 @@ pub struct Inventory {
     /// Fewest accepted slices, and least vertical span between them (m), for a stem.
     #[serde(default = "default_min_curve")]
     pub min_curve: (usize, f64),
+    /// Measure one-sided slices by their silhouette's width (a calliper reading) rather than
+    /// the curvature of the visible arc: right for scans from fixed positions (TLS), whose hits
+    /// on a stem share one line of sight; wrong for a moving sensor's many.
+    #[serde(default)]
+    pub caliper: bool,
 }
 
 fn default_min_curve() -> (usize, f64) {
@@ -106,6 +111,7 @@ impl Inventory {
             seed: 1,
             normalized: false,
             min_curve: default_min_curve(),
+            caliper: true,
         }
     }
 
@@ -113,6 +119,7 @@ impl Inventory {
         Inventory {
             platform: Platform::Mls,
             fit_threshold: 0.025,
+            caliper: false,
             thin: 0.015,
             eps_range: (0.04, 0.15),
             ..Inventory::tls()
@@ -135,6 +142,7 @@ impl Inventory {
             curve: (0.6, 3.0),
             slice_thickness: 0.2,
             height_voxel: 0.4,
+            caliper: false,
             ..Inventory::tls()
         }
     }
@@ -170,6 +178,7 @@ pub const TREE_COLUMNS: &[&str] = &[
     "circular_sd",
     "dbh_se_m",
     "top_seen",
+    "height_source",
     "quality",
     "note",
 ];
@@ -198,10 +207,27 @@ pub struct Tree {
     /// Standard error of the DBH from the slice regression (m).
     pub dbh_se_m: Option<f64>,
     pub top_seen: bool,
+    /// Where the height comes from: `crown` (the highest voxel of the tree's segment),
+    /// `treetop` (a CHM maximum on the stem's axis), `curve` (the stand's height–diameter
+    /// curve, when the measurement was far off it or a lower bound below it), or empty.
+    pub height_source: &'static str,
     /// 0–1: agreement of slices, residuals and coverage.
     pub quality: f64,
     /// Why a value is missing or doubtful (empty when all is well).
     pub note: String,
+}
+
+impl Tree {
+    /// As a row of a tree table, for evaluation.
+    pub fn row(&self) -> crate::io::table::TreeRow {
+        crate::io::table::TreeRow {
+            id: Some(self.tree_id.to_string()),
+            x: self.x,
+            y: self.y,
+            dbh_m: self.dbh_m,
+            height_m: self.height_m,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -344,9 +370,15 @@ pub fn inventory(
             }
             if h.height.is_none() && h.note.is_none() {
                 push_note(&mut note, "no crown points reached from the stem");
-            } else if !h.top_seen {
+            } else if !h.top_seen && !h.modelled {
                 push_note(&mut note, "top not seen: height is a lower bound");
             }
+            let height_source = match (h.height, h.modelled) {
+                (None, _) => "",
+                (Some(_), true) => "curve",
+                (Some(v), false) if h.from_top == Some(v) => "treetop",
+                _ => "crown",
+            };
             Tree {
                 tree_id: k as u32 + 1,
                 x,
@@ -362,6 +394,7 @@ pub fn inventory(
                 circular_sd: s.circular_sd,
                 dbh_se_m: s.dbh_se,
                 top_seen: h.top_seen,
+                height_source,
                 quality: s.quality,
                 note,
             }
@@ -411,6 +444,7 @@ mod tests {
             circular_sd: None,
             dbh_se_m: None,
             top_seen: false,
+            height_source: "",
             quality: 0.0,
             note: String::new(),
         };

@@ -1,0 +1,101 @@
+//! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
+//! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls]`
+//! (env STEP: TLS angular step, degrees; DENSITY: stems/ha; PLOT: plot side, m).
+
+use cambium::eval::{evaluate, EvalParams};
+use cambium::io::table::TreeRow;
+use cambium::io::NoProgress;
+use cambium::stems::{inventory, Inventory};
+use cambium_sim::forest::{self, ForestParams};
+use cambium_sim::sensor::tls::{self, TlsParams};
+
+fn env(k: &str, d: f64) -> f64 {
+    std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let seed: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(11);
+    let sensor = args.get(2).map(String::as_str).unwrap_or("tls");
+    let p = ForestParams {
+        plot_size_m: env("PLOT", 30.0),
+        buffer_m: 5.0,
+        density_per_ha: env("DENSITY", 400.0),
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, seed);
+    let (cloud, params) = match sensor {
+        "mls" => {
+            use cambium_sim::sensor::mls;
+            let mp = mls::MlsParams {
+                waypoints: mls::default_waypoints(g.plot_half),
+                ..Default::default()
+            };
+            let mut rng = cambium_sim::rng::scene_rng(seed, 9);
+            let err = cambium_sim::path::PoseError::new(
+                &mut rng,
+                mp.drift_m,
+                mp.heading_drift_deg,
+                mp.drift_period_s,
+            );
+            let (r, _, _) = mls::scan(&g.scene, &mp, &err, seed);
+            (r.into_cloud([0.0; 3]), Inventory::mls())
+        }
+        _ => {
+            let s = tls::scan(
+                &g.scene,
+                &TlsParams {
+                    step_deg: env("STEP", 0.12),
+                    ..TlsParams::default()
+                },
+                seed,
+            );
+            (s.into_cloud([0.0; 3]), Inventory::tls())
+        }
+    };
+    let res = inventory(&cloud, &params, &NoProgress).unwrap();
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
+    let half = 0.5 * p.plot_size_m;
+    let r = evaluate(
+        &found,
+        &truth,
+        &EvalParams {
+            max_dist: 0.75,
+            min_dbh: 0.1,
+            plot: Some((0.0, 0.0, half)),
+        },
+    );
+    println!("tree  ref_dbh_cm  est_dbh_cm  err_cm  ref_h  est_h  slices  arc  rmse_mm  note");
+    for pr in &r.pairs {
+        let d = &res.trees[pr.detected];
+        let t = &g.trees[pr.reference];
+        let e = d.dbh_m.map(|v| 100.0 * (v - t.dbh_m));
+        println!(
+            "{:4}  {:8.1}  {:8.1}  {:6.2}  {:5.1}  {:5.1}  {:3}  {:.2}  {:5.1}  {:.2},{:.2}  {}",
+            t.tree_id,
+            100.0 * t.dbh_m,
+            d.dbh_m.map_or(f64::NAN, |v| 100.0 * v),
+            e.unwrap_or(f64::NAN),
+            t.height_m,
+            d.height_m.unwrap_or(f64::NAN),
+            d.n_slices,
+            d.arc_coverage.unwrap_or(f64::NAN),
+            d.rmse_m.map_or(f64::NAN, |v| 1000.0 * v),
+            t.x,
+            t.y,
+            d.note
+        );
+    }
+    println!(
+        "P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm; height RMSE {:.2} m bias {:.2} m (matched {} of {})",
+        r.precision,
+        r.recall,
+        100.0 * r.dbh.rmse,
+        100.0 * r.dbh.bias,
+        r.height.rmse,
+        r.height.bias,
+        r.matched,
+        r.reference
+    );
+}
