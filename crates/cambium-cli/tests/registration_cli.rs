@@ -118,6 +118,44 @@ fn register_then_compare() {
         err.contains("far.xyz") && err.contains("no correspondences"),
         "{err}"
     );
+    // Far apart and turned by 2 rad: the coarse start from the posts brings ICP home.
+    let turned = d.path().join("turned.xyz");
+    write_xyz(&turned, &scene([60.0, -30.0, 2.0], 2.0));
+    let (code, stdout, err) = cambium(&[
+        "register",
+        "--reference",
+        a.to_str().unwrap(),
+        "--moving",
+        turned.to_str().unwrap(),
+        "--init",
+        "features",
+        "--method",
+        "point-to-plane",
+        "--max-distance",
+        "0.3",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    // The two grids no longer coincide once turned: points fall between the reference's.
+    assert!(j["rmse_m"].as_f64().unwrap() < 0.1, "{j}");
+    assert!(j["coarse"]["pairs"].as_u64().unwrap() >= 4, "{j}");
+    let r01 = j["transform"][0][1].as_f64().unwrap();
+    assert!((r01 - 2f64.sin()).abs() < 1e-3, "{r01}");
+    // Nothing stands up from a bare ground: a clear error.
+    let bare = d.path().join("bare.xyz");
+    write_xyz(&bare, &scene([0.0; 3], 0.0)[..6400]);
+    let (code, _, err) = cambium(&[
+        "register",
+        "--reference",
+        bare.to_str().unwrap(),
+        "--moving",
+        turned.to_str().unwrap(),
+        "--init",
+        "features",
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("bare.xyz") && err.contains("keypoints"), "{err}");
 }
 
 #[test]

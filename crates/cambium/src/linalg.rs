@@ -62,6 +62,12 @@ fn jacobi<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N]) {
     (w, v)
 }
 
+/// Determinant of a 3×3 matrix.
+pub fn det3(m: &Mat3) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
 /// The scatter (covariance, divided by n) of the points `idx` of `points` about their mean.
 pub fn scatter(points: &[[f64; 3]], idx: &[usize]) -> Mat3 {
     let n = idx.len().max(1) as f64;
@@ -231,4 +237,50 @@ pub fn rotation_from_axis_angle(w: [f64; 3]) -> Mat3 {
             c + k[2] * k[2] * v,
         ],
     ]
+}
+
+/// A rigid 2D transform: p ↦ R(theta) · p + t.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rigid2 {
+    pub theta: f64,
+    pub t: [f64; 2],
+}
+
+impl Rigid2 {
+    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.theta.sin_cos();
+        [c * p[0] - s * p[1] + self.t[0], s * p[0] + c * p[1] + self.t[1]]
+    }
+}
+
+/// Least-squares rigid transform (Kabsch in 2D) taking `a[i]` onto `b[i]`, weighted.
+pub fn kabsch2(a: &[[f64; 2]], b: &[[f64; 2]], w: &[f64]) -> Option<Rigid2> {
+    let sw: f64 = w.iter().sum();
+    if a.len() < 2 || !(sw > 0.0) {
+        return None;
+    }
+    let mut ca = [0.0; 2];
+    let mut cb = [0.0; 2];
+    for ((p, q), wi) in a.iter().zip(b).zip(w) {
+        for k in 0..2 {
+            ca[k] += wi * p[k] / sw;
+            cb[k] += wi * q[k] / sw;
+        }
+    }
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for ((p, q), wi) in a.iter().zip(b).zip(w) {
+        let (px, py) = (p[0] - ca[0], p[1] - ca[1]);
+        let (qx, qy) = (q[0] - cb[0], q[1] - cb[1]);
+        sxx += wi * (px * qx + py * qy);
+        sxy += wi * (px * qy - py * qx);
+    }
+    if sxx == 0.0 && sxy == 0.0 {
+        return None;
+    }
+    let theta = sxy.atan2(sxx);
+    let (s, c) = theta.sin_cos();
+    Some(Rigid2 {
+        theta,
+        t: [cb[0] - (c * ca[0] - s * ca[1]), cb[1] - (s * ca[0] + c * ca[1])],
+    })
 }

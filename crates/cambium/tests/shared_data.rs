@@ -330,3 +330,70 @@ fn dbh_from_als_height_on_syssifoss() {
     );
     assert!(pw < 0.09 && rf < pw, "power {pw} forest {rf}");
 }
+
+#[test]
+fn uav_lidar_turned_and_moved_far_is_registered_onto_als() {
+    // spanner's UAS and ALS clips of one patch (both georeferenced): the UAS cloud turned by
+    // 0.7 rad and moved 1.1 km, then brought back onto the ALS by treetop keypoints + ICP.
+    use cambium::register::{coarse_align, register, transform_point, Coarse, Icp, IcpMetric, Keypoints};
+    let Some(data) = shared() else { return };
+    let als: Vec<[f64; 3]> = io::read_path(&data.join("spanner/ALS_Clip.laz"))
+        .unwrap()
+        .points()
+        .collect();
+    let uas: Vec<[f64; 3]> = io::read_path(&data.join("spanner/UAS_Clip.laz"))
+        .unwrap()
+        .points()
+        .collect();
+    let (s, c) = 0.7f64.sin_cos();
+    let moved: Vec<[f64; 3]> = uas
+        .iter()
+        .map(|p| {
+            let (x, y) = (p[0] - 470_640.0, p[1] - 3_810_235.0);
+            [c * x - s * y + 1000.0, s * x + c * y - 500.0, p[2] - 2000.0]
+        })
+        .collect();
+    let coarse = coarse_align(
+        &als,
+        &moved,
+        &Coarse {
+            keypoints: Keypoints::tops(),
+            ..Coarse::default()
+        },
+    )
+    .unwrap();
+    let r = register(
+        &als,
+        &moved,
+        &Icp {
+            metric: IcpMetric::PointToPlane,
+            max_distance_m: 0.5,
+            initial: Some(coarse.transform),
+            ..Icp::default()
+        },
+    )
+    .unwrap();
+    let rms = |m: &[[f64; 4]; 4]| {
+        let d2: Vec<f64> = moved
+            .iter()
+            .zip(&uas)
+            .step_by(97)
+            .map(|(q, p)| {
+                let a = transform_point(m, q);
+                (a[0] - p[0]).powi(2) + (a[1] - p[1]).powi(2) + (a[2] - p[2]).powi(2)
+            })
+            .collect();
+        (d2.iter().sum::<f64>() / d2.len() as f64).sqrt()
+    };
+    let (ec, ei) = (rms(&coarse.transform), rms(&r.transform));
+    eprintln!(
+        "UAS onto ALS: coarse heading {:.2}° (true {:.2}°), {} pairs (runner-up {}), rms error {ec:.3} m; ICP {} iterations, rms error {ei:.3} m",
+        coarse.yaw_deg,
+        360.0 - 0.7f64.to_degrees(),
+        coarse.pairs,
+        coarse.runner_up_pairs,
+        r.iterations
+    );
+    assert!(ec < 0.3 && ei < 0.15, "{ec} {ei}");
+    assert!(coarse.pairs > 2 * coarse.runner_up_pairs);
+}

@@ -2,13 +2,19 @@
 
 use super::{Ctx, InputArgs};
 use anyhow::bail;
-use cambium::register::{register, transform_point, Icp, IcpMetric};
+use cambium::register::{coarse_align, register, transform_point, Coarse, Icp, IcpMetric, Keypoints};
 use cambium::{ExtraColumn, PointCloud, ScalarType};
 use std::path::PathBuf;
 
 /// Align a moving cloud onto a reference by ICP and write it transformed. Prints the 4×4
 /// transform (row-major, the clouds' own coordinates), RMSE, overlap and iterations; --json
-/// prints one object with keys transform, rmse_m, overlap, iterations, converged, scale.
+/// prints one object with keys transform, rmse_m, overlap, iterations, converged, scale (and
+/// coarse, with --init features).
+///
+/// Clouds far apart (another frame, another date, another sensor) need a start: --init
+/// features matches keypoints of the two levelled clouds over every heading (stems for clouds
+/// from below the canopy, --keypoints tops for clouds from above), then ICP refines; a
+/// --max-distance of a few times the point spacing (0.1–0.3 m) then suits ICP.
 #[derive(clap::Args, Debug)]
 pub struct RegisterArgs {
     #[arg(long)]
@@ -35,9 +41,12 @@ pub struct RegisterArgs {
     pub tolerance: f64,
     #[arg(long, default_value_t = 100)]
     pub max_iterations: usize,
-    /// none | centroid: a coarse start for clouds far apart.
+    /// none | centroid | features: a coarse start for clouds far apart.
     #[arg(long, default_value = "none")]
     pub init: String,
+    /// Keypoints of --init features: stems (TLS, MLS, backpacks) | tops (ALS, UAV).
+    #[arg(long, default_value = "stems")]
+    pub keypoints: String,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[arg(long)]
@@ -56,10 +65,16 @@ pub fn run_register(a: RegisterArgs, ctx: &Ctx) -> anyhow::Result<()> {
         "point-to-plane" => IcpMetric::PointToPlane,
         m => bail!("--method: unknown '{m}' (point-to-point, point-to-plane)"),
     };
-    let centroid_init = match a.init.as_str() {
-        "none" => false,
-        "centroid" => true,
-        m => bail!("--init: unknown '{m}' (none, centroid)"),
+    let (centroid_init, features) = match a.init.as_str() {
+        "none" => (false, false),
+        "centroid" => (true, false),
+        "features" => (false, true),
+        m => bail!("--init: unknown '{m}' (none, centroid, features)"),
+    };
+    let keypoints = match a.keypoints.as_str() {
+        "stems" => Keypoints::stems(),
+        "tops" => Keypoints::tops(),
+        m => bail!("--keypoints: unknown '{m}' (stems, tops)"),
     };
     if a.scale && metric == IcpMetric::PointToPlane {
         bail!("--scale works with --method point-to-point");
@@ -72,9 +87,41 @@ pub fn run_register(a: RegisterArgs, ctx: &Ctx) -> anyhow::Result<()> {
     let reference = cambium::io::read(&a.reference, &opts, &bar)?;
     let mut moving = cambium::io::read(&a.moving, &opts, &bar)?;
     let t0 = std::time::Instant::now();
+    let (rp, mp) = (xyz(&reference), xyz(&moving));
+    let coarse = if features {
+        let c = coarse_align(
+            &rp,
+            &mp,
+            &Coarse {
+                keypoints,
+                ..Coarse::default()
+            },
+        )
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "{} onto {}: coarse alignment: {e}",
+                a.moving.display(),
+                a.reference.display()
+            )
+        })?;
+        ctx.say(format!(
+            "coarse alignment: heading {:.2}°, {} keypoint pairs (the next best pose {}), keypoints {} / {}",
+            c.yaw_deg, c.pairs, c.runner_up_pairs, c.keypoints_reference, c.keypoints_moving
+        ));
+        if c.runner_up_pairs * 3 > c.pairs * 2 {
+            tracing::warn!(
+                "the coarse alignment is ambiguous: another pose pairs {} keypoints against {}",
+                c.runner_up_pairs,
+                c.pairs
+            );
+        }
+        Some(c)
+    } else {
+        None
+    };
     let r = register(
-        &xyz(&reference),
-        &xyz(&moving),
+        &rp,
+        &mp,
         &Icp {
             metric,
             scale: a.scale,
@@ -83,6 +130,7 @@ pub fn run_register(a: RegisterArgs, ctx: &Ctx) -> anyhow::Result<()> {
             tolerance: a.tolerance,
             max_iterations: a.max_iterations,
             centroid_init,
+            initial: coarse.as_ref().map(|c| c.transform),
             seed: a.seed,
             ..Icp::default()
         },
@@ -99,7 +147,11 @@ pub fn run_register(a: RegisterArgs, ctx: &Ctx) -> anyhow::Result<()> {
         cambium::io::write(&moving, o, &Default::default(), &bar)?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&r)?);
+        let mut v = serde_json::to_value(&r)?;
+        if let Some(c) = &coarse {
+            v["coarse"] = serde_json::to_value(c)?;
+        }
+        println!("{v}");
     } else {
         for row in &r.transform {
             println!("{:.9} {:.9} {:.9} {:.6}", row[0], row[1], row[2], row[3]);

@@ -20,6 +20,7 @@ pub use consensus::Consensus;
 pub use treeps::{MatchKind, TreePs};
 
 use crate::index::KdTree;
+pub(crate) use crate::linalg::{kabsch2 as kabsch, Rigid2 as Rigid};
 use serde::Serialize;
 
 /// A stem of a stem map: position (m), DBH (m) and height (m) when known.
@@ -240,52 +241,6 @@ impl Solution {
     pub fn is_ok(&self) -> bool {
         self.status == "ok"
     }
-}
-
-/// A rigid 2D transform: global = R(theta) · local + t.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Rigid {
-    pub theta: f64,
-    pub t: [f64; 2],
-}
-
-impl Rigid {
-    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
-        let (s, c) = self.theta.sin_cos();
-        [c * p[0] - s * p[1] + self.t[0], s * p[0] + c * p[1] + self.t[1]]
-    }
-}
-
-/// Least-squares rigid transform (Kabsch in 2D) taking `a[i]` onto `b[i]`, weighted.
-pub(crate) fn kabsch(a: &[[f64; 2]], b: &[[f64; 2]], w: &[f64]) -> Option<Rigid> {
-    let sw: f64 = w.iter().sum();
-    if a.len() < 2 || !(sw > 0.0) {
-        return None;
-    }
-    let mut ca = [0.0; 2];
-    let mut cb = [0.0; 2];
-    for ((p, q), wi) in a.iter().zip(b).zip(w) {
-        for k in 0..2 {
-            ca[k] += wi * p[k] / sw;
-            cb[k] += wi * q[k] / sw;
-        }
-    }
-    let (mut sxx, mut sxy) = (0.0, 0.0);
-    for ((p, q), wi) in a.iter().zip(b).zip(w) {
-        let (px, py) = (p[0] - ca[0], p[1] - ca[1]);
-        let (qx, qy) = (q[0] - cb[0], q[1] - cb[1]);
-        sxx += wi * (px * qx + py * qy);
-        sxy += wi * (px * qy - py * qx);
-    }
-    if sxx == 0.0 && sxy == 0.0 {
-        return None;
-    }
-    let theta = sxy.atan2(sxx);
-    let (s, c) = theta.sin_cos();
-    Some(Rigid {
-        theta,
-        t: [cb[0] - (c * ca[0] - s * ca[1]), cb[1] - (s * ca[0] + c * ca[1])],
-    })
 }
 
 /// Locates the sensor of `local` on `global`.

@@ -6,6 +6,9 @@
 //! sized coordinates lose nothing; the transform returned maps the moving cloud's own
 //! coordinates onto the reference's.
 
+mod coarse;
+pub use coarse::{coarse_align, Coarse, CoarseAlignment, CoarseError, Keypoints};
+
 use crate::index::KdTree;
 use crate::linalg::{self, horn_rotation, mat_vec, scatter, solve6, Mat3};
 use rayon::prelude::*;
@@ -37,6 +40,9 @@ pub struct Icp {
     pub normal_k: usize,
     /// Start by moving the moving cloud's centroid onto the reference's.
     pub centroid_init: bool,
+    /// Start from this transform (row-major 4×4, moving → reference, the clouds' own
+    /// coordinates), e.g. [`coarse_align`]'s; overrides `centroid_init`.
+    pub initial: Option<[[f64; 4]; 4]>,
     pub seed: u64,
 }
 
@@ -51,6 +57,7 @@ impl Default for Icp {
             max_iterations: 100,
             normal_k: 12,
             centroid_init: false,
+            initial: None,
             seed: 1,
         }
     }
@@ -72,7 +79,7 @@ pub struct Registration {
 pub enum RegisterError {
     #[error("the {0} cloud has {1} points; ICP needs at least 3")]
     TooFewPoints(&'static str, usize),
-    #[error("no correspondences within {0} m: are the clouds overlapping? (try --init centroid or a larger --max-distance)")]
+    #[error("no correspondences within {0} m: are the clouds overlapping? (try --init features, --init centroid or a larger --max-distance)")]
     NoOverlap(f64),
     #[error("{0}")]
     Parameter(String),
@@ -153,8 +160,6 @@ pub fn register(reference: &[[f64; 3]], moving: &[[f64; 3]], p: &Icp) -> Result<
     }
     let shift = |q: &[f64; 3]| [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
     let refc: Vec<[f64; 3]> = reference.iter().map(shift).collect();
-    // A seeded sample of the moving cloud (Floyd's algorithm would do; a strided shuffle is
-    // enough and deterministic).
     // A seeded sample of the moving cloud (a partial Fisher–Yates shuffle).
     let mut idx: Vec<usize> = (0..moving.len()).collect();
     if moving.len() > p.sample {
@@ -182,6 +187,26 @@ pub fn register(reference: &[[f64; 3]], moving: &[[f64; 3]], p: &Icp) -> Result<
             }
         }
         tf.t = [-cm[0], -cm[1], -cm[2]];
+    }
+    if let Some(m) = &p.initial {
+        // In the centred frame: q' = R (q' + c) + t − c = R q' + (R c + t − c).
+        let r = [
+            [m[0][0], m[0][1], m[0][2]],
+            [m[1][0], m[1][1], m[1][2]],
+            [m[2][0], m[2][1], m[2][2]],
+        ];
+        let s = linalg::det3(&r).cbrt();
+        let rn = r.map(|row| row.map(|v| v / s));
+        let rc = mat_vec(&r, &c);
+        tf = Sim3 {
+            r: rn,
+            s,
+            t: [
+                rc[0] + m[0][3] - c[0],
+                rc[1] + m[1][3] - c[1],
+                rc[2] + m[2][3] - c[2],
+            ],
+        };
     }
     let max2 = p.max_distance_m * p.max_distance_m;
     let mut prev = f64::INFINITY;

@@ -180,3 +180,81 @@ fn icp_with_scale_and_bad_inputs() {
     assert!(r.rmse_m < 0.12, "{}", r.rmse_m);
     assert!(r.overlap > 0.9, "{}", r.overlap);
 }
+
+#[test]
+fn coarse_alignment_then_icp_recovers_a_large_heading_and_shift() {
+    let reference = scene(5);
+    // A partial view (two thirds of the scene), turned by 123° and moved 40 m away.
+    let part: Vec<[f64; 3]> = scene(6).into_iter().filter(|p| p[0] < 500_022.0).collect();
+    let (moving, m) = rigid(&part, [0.0, 0.0, 123f64.to_radians()], [40.0, -25.0, 3.0], 1.0);
+    let want = invert(&m);
+    let probe = [reference[0], reference[20_000], reference[45_000]];
+    // Plain ICP cannot get there.
+    let plain = register(
+        &reference,
+        &moving,
+        &Icp {
+            max_distance_m: 1.5,
+            ..Icp::default()
+        },
+    );
+    assert!(plain.map_or(true, |r| errors(&r.transform, &want, &probe).0 > 1.0));
+    let c = coarse_align(&reference, &moving, &Coarse::default()).unwrap();
+    let (pos, ang) = errors(&c.transform, &want, &probe);
+    eprintln!(
+        "coarse: yaw {:.2}°, {} pairs (runner-up {}), {}/{} keypoints; error {pos:.3} m, {ang:.3}°",
+        c.yaw_deg, c.pairs, c.runner_up_pairs, c.keypoints_reference, c.keypoints_moving
+    );
+    assert!(pos < 1.0 && ang < 1.5, "{pos} m {ang}°");
+    assert!(c.runner_up_pairs < c.pairs);
+    let r = register(
+        &reference,
+        &moving,
+        &Icp {
+            metric: IcpMetric::PointToPlane,
+            max_distance_m: 1.0,
+            initial: Some(c.transform),
+            ..Icp::default()
+        },
+    )
+    .unwrap();
+    let (pos, ang) = errors(&r.transform, &want, &probe);
+    eprintln!(
+        "then ICP: {} iterations; error {:.2} mm, {:.4}°",
+        r.iterations,
+        pos * 1e3,
+        ang
+    );
+    assert!(pos < 0.005 && ang < 0.05, "{pos} m {ang}°");
+}
+
+#[test]
+fn coarse_alignment_refuses_featureless_or_disjoint_clouds() {
+    // Flat ground only: no keypoints.
+    let flat: Vec<[f64; 3]> = (0..10_000)
+        .map(|i| [(i % 100) as f64 * 0.2, (i / 100) as f64 * 0.2, 0.0])
+        .collect();
+    assert!(matches!(
+        coarse_align(&flat, &flat, &Coarse::default()),
+        Err(CoarseError::FewKeypoints("reference", 0, _))
+    ));
+    assert!(matches!(
+        coarse_align(&[], &flat, &Coarse::default()),
+        Err(CoarseError::FewKeypoints("reference", 0, _))
+    ));
+    assert!(matches!(
+        coarse_align(
+            &flat,
+            &flat,
+            &Coarse {
+                keypoints: Keypoints::Tops {
+                    cell_m: 0.0,
+                    window_m: 1.0,
+                    min_height_m: 1.0
+                },
+                ..Coarse::default()
+            }
+        ),
+        Err(CoarseError::Parameter(_))
+    ));
+}
