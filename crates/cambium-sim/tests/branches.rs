@@ -39,7 +39,7 @@ fn thick_branches_by_local_width_and_by_density() {
     let (by_density, _) = thick_by_density(&point_density(&pts, 0.2), 1.0);
     let (fw, fd) = (f1(&by_width, &truth), f1(&by_density, &truth));
     eprintln!("F1 thick (≥ 3 cm): local width {fw:.3}, the study's density rule {fd:.3}");
-    assert!(fw >= 0.85 && fw > fd + 0.3, "{fw} vs {fd}");
+    assert!(fw >= 0.9 && fw > fd + 0.3, "{fw} vs {fd}");
     // Pruning removes voxels and adds (almost) none.
     let after = tls::scan(&o.after, &tp, 4).into_cloud([0.0; 3]);
     let acls = after.classification.as_ref().unwrap();

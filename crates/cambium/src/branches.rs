@@ -22,10 +22,11 @@ pub fn point_density(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Local cross-section width of every point (m): 4 × the square root of the middle eigenvalue
-/// of its neighbourhood's scatter within `radius_m`: about the diameter of a branch thinner than
-/// the ball (a twig is a line of points whose spread across it is its width), capped by the
-/// ball on thick ones (a patch of bark as wide as the ball). NaN with fewer than 5 neighbours.
+/// Local cross-section width of every point (m): the diameter that the spread of its
+/// neighbourhood across the branch (the scatter's two smaller eigenvalues within `radius_m`)
+/// implies, see [`diameter_from_spread`]: about the diameter of a branch thinner than the ball
+/// (a twig is a line of points whose spread across it is its width), capped by the ball on
+/// thick ones (a patch of bark as wide as the ball). NaN with fewer than 5 neighbours.
 /// The widths are then smoothed by the median over 2 × `radius_m`: a branch is thick or thin
 /// along a stretch, not point by point.
 pub fn local_width(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
@@ -62,7 +63,7 @@ fn widths(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
             }
             let c = crate::linalg::scatter(points, &nn);
             let w = crate::linalg::eigenvalues3(&c);
-            4.0 * w[1].max(0.0).sqrt()
+            diameter_from_spread(w[1], w[2])
         })
         .collect();
     points
@@ -81,6 +82,19 @@ fn widths(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
             *v.select_nth_unstable_by(k, f64::total_cmp).1
         })
         .collect()
+}
+
+/// A branch's diameter from the spread of its points across it: λ₂ (the larger variance across
+/// the axis) and λ₃ (the smaller). Seen from one side, the hits lie uniformly across the
+/// silhouette, so λ₂ = r²/3 and λ₃ ≈ 0.05 r² (the arc's depth): d = 2√3·√λ₂. Seen all round,
+/// λ₂ = λ₃ = r²/2: d = 2√2·√λ₂. The factor slides between the two with λ₃/λ₂.
+fn diameter_from_spread(l2: f64, l3: f64) -> f64 {
+    if !(l2 > 0.0) {
+        return 0.0;
+    }
+    let rho = ((l3.max(0.0) / l2 - 0.15) / 0.85).clamp(0.0, 1.0);
+    let k = 2.0 * 3f64.sqrt() * (1.0 - rho) + 2.0 * 2f64.sqrt() * rho;
+    k * l2.sqrt()
 }
 
 /// Thick (true) where the density exceeds mean + k·sd of the densities.
@@ -286,6 +300,44 @@ pub fn linear_fit(x: &[f64], y: &[f64]) -> Option<LinearFit> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn diameter_from_the_spread_of_one_sided_and_all_round_hits() {
+        let r: f64 = 0.02;
+        // Parallel rays from -y, evenly across the silhouette: the near half of the circle.
+        let one: Vec<[f64; 2]> = (0..200)
+            .map(|k| {
+                let x = -r + (k as f64 + 0.5) / 200.0 * 2.0 * r;
+                [x, -(r * r - x * x).sqrt()]
+            })
+            .collect();
+        // Rays from every side: the whole circle, evenly in angle.
+        let all: Vec<[f64; 2]> = (0..200)
+            .map(|k| {
+                let a = k as f64 / 200.0 * std::f64::consts::TAU;
+                [r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        for (pts, what) in [(one, "one side"), (all, "all round")] {
+            let n = pts.len() as f64;
+            let m = pts
+                .iter()
+                .fold([0.0; 2], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n]);
+            let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+            for p in &pts {
+                let (dx, dy) = (p[0] - m[0], p[1] - m[1]);
+                sxx += dx * dx / n;
+                syy += dy * dy / n;
+                sxy += dx * dy / n;
+            }
+            let tr = sxx + syy;
+            let disc = ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt();
+            let d = diameter_from_spread(0.5 * (tr + disc), 0.5 * (tr - disc));
+            assert!((d - 2.0 * r).abs() < 0.05 * 2.0 * r, "{what}: {d}");
+        }
+        assert_eq!(diameter_from_spread(0.0, 0.0), 0.0);
+        assert_eq!(diameter_from_spread(f64::NAN, 0.0), 0.0);
+    }
 
     #[test]
     fn density_of_a_grid_and_the_thick_split() {

@@ -14,9 +14,11 @@ pub const THIN: u8 = 65;
 /// and the thick (class 64) / thin (class 65) branch split.
 ///
 /// --classify width (default): a point is thick when its neighbourhood within --width-radius
-/// (3 cm) is at least --min-diameter (3 cm) wide across (4·√λ₂ of the local scatter): F1 0.92
-/// against the simulator's truth where the study's rule gets 0.4. --classify density: the
-/// peach-orchard study's rule, thick above mean + k·sd of the density.
+/// (3 cm) implies a diameter of at least --min-diameter (3 cm): 2√3·√λ₂ of the local scatter
+/// for hits from one side, sliding to 2√2·√λ₂ when λ₃/λ₂ says they come from all round. F1
+/// 0.92–0.96 against the simulator's TLS truth where the study's rule gets 0.4; range noise
+/// comparable to the twigs (MLS, 1–2 cm) makes everything look thick (F1 0.72). --classify
+/// density: the peach-orchard study's rule, thick above mean + k·sd of the density.
 #[derive(clap::Args, Debug)]
 pub struct DensityArgs {
     pub input: PathBuf,
