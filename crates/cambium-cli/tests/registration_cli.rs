@@ -142,6 +142,45 @@ fn register_then_compare() {
     assert!(j["coarse"]["pairs"].as_u64().unwrap() >= 4, "{j}");
     let r01 = j["transform"][0][1].as_f64().unwrap();
     assert!((r01 - 2f64.sin()).abs() < 1e-3, "{r01}");
+    // Posts on a square grid look the same turned by 90°: refused, not guessed.
+    let grid = |yaw: f64, shift: [f64; 2]| -> Vec<[f64; 3]> {
+        let (s, c) = yaw.sin_cos();
+        let mut pts = scene([0.0; 3], 0.0)[..6400].to_vec();
+        for (i, j) in (0..3).flat_map(|i| (0..3).map(move |j| (i, j))) {
+            for k in 0..400 {
+                let a = k as f64 * 0.3;
+                let (x, y) = (
+                    4.0 + 6.0 * i as f64 + 0.15 * a.cos(),
+                    4.0 + 6.0 * j as f64 + 0.15 * a.sin(),
+                );
+                pts.push([500_000.0 + x, 5_000_000.0 + y, 200.0 + (k % 40) as f64 * 0.1]);
+            }
+        }
+        pts.iter()
+            .map(|p| {
+                let (x, y) = (p[0] - 500_010.0, p[1] - 5_000_010.0);
+                [
+                    c * x - s * y + 500_010.0 + shift[0],
+                    s * x + c * y + 5_000_010.0 + shift[1],
+                    p[2],
+                ]
+            })
+            .collect()
+    };
+    let (g0, g1) = (d.path().join("grid0.xyz"), d.path().join("grid1.xyz"));
+    write_xyz(&g0, &grid(0.0, [0.0; 2]));
+    write_xyz(&g1, &grid(0.3, [30.0, 10.0]));
+    let (code, _, err) = cambium(&[
+        "register",
+        "--reference",
+        g0.to_str().unwrap(),
+        "--moving",
+        g1.to_str().unwrap(),
+        "--init",
+        "features",
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("grid1.xyz") && err.contains("ambiguous"), "{err}");
     // Nothing stands up from a bare ground: a clear error.
     let bare = d.path().join("bare.xyz");
     write_xyz(&bare, &scene([0.0; 3], 0.0)[..6400]);

@@ -14,7 +14,8 @@ use std::path::PathBuf;
 /// Clouds far apart (another frame, another date, another sensor) need a start: --init
 /// features matches keypoints of the two levelled clouds over every heading (stems for clouds
 /// from below the canopy, --keypoints tops for clouds from above), then ICP refines; a
-/// --max-distance of a few times the point spacing (0.1–0.3 m) then suits ICP.
+/// --max-distance of a few times the point spacing (0.1–0.3 m) then suits ICP. A match that
+/// another pose nearly equals (a regular planting, too few shared stems) is refused.
 #[derive(clap::Args, Debug)]
 pub struct RegisterArgs {
     #[arg(long)]
@@ -109,10 +110,14 @@ pub fn run_register(a: RegisterArgs, ctx: &Ctx) -> anyhow::Result<()> {
             c.yaw_deg, c.pairs, c.runner_up_pairs, c.keypoints_reference, c.keypoints_moving
         ));
         if c.runner_up_pairs * 3 > c.pairs * 2 {
-            tracing::warn!(
-                "the coarse alignment is ambiguous: another pose pairs {} keypoints against {}",
+            bail!(
+                "{} onto {}: the coarse alignment is ambiguous: another pose pairs {} keypoints against the best's {} \
+                 (too few shared stems or tops; try --keypoints {}, or give a start with --init centroid)",
+                a.moving.display(),
+                a.reference.display(),
                 c.runner_up_pairs,
-                c.pairs
+                c.pairs,
+                if a.keypoints == "stems" { "tops" } else { "stems" }
             );
         }
         Some(c)
