@@ -87,6 +87,45 @@ fn main() {
             d.note
         );
     }
+    // The missed: how much of each stem the scan saw at breast height (class 20 = stem).
+    let matched: std::collections::HashSet<usize> = r.pairs.iter().map(|p| p.reference).collect();
+    let ids = cloud.extra("tree_id").map(|c| c.values.clone());
+    let cls = cloud.classification.clone();
+    for (k, t) in g.trees.iter().enumerate() {
+        if matched.contains(&k) || t.dbh_m < 0.1 || t.x.hypot(t.y) > half {
+            continue;
+        }
+        let (mut bh, mut stem) = (0, 0);
+        let mut zs: Vec<f64> = Vec::new();
+        if let (Some(ids), Some(cls)) = (&ids, &cls) {
+            for i in 0..cloud.len() {
+                if ids[i] as u32 == t.tree_id && cls[i] == 20 {
+                    stem += 1;
+                    let z = cloud.z[i] - t.z_ground;
+                    zs.push(z);
+                    if (1.0..=1.6).contains(&z) {
+                        bh += 1;
+                    }
+                }
+            }
+        }
+        zs.sort_by(f64::total_cmp);
+        let q = |f: f64| {
+            zs.get((f * zs.len() as f64) as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        println!(
+            "missed tree {:4}  dbh {:5.1} cm  at {:6.2},{:6.2}  stem points {stem} ({bh} at 1.0–1.6 m; z 5/50/95 % {:.1}/{:.1}/{:.1} m)",
+            t.tree_id,
+            100.0 * t.dbh_m,
+            t.x,
+            t.y,
+            q(0.05),
+            q(0.5),
+            q(0.95)
+        );
+    }
     println!(
         "P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm; height RMSE {:.2} m bias {:.2} m (matched {} of {})",
         r.precision,

@@ -19,7 +19,8 @@ use std::path::PathBuf;
 ///
 /// With --platform tls, a slice seen from one side is measured across its silhouette (a
 /// calliper reading), which an elliptical stem errs on a third as much as the visible arc's
-/// curvature. A height far off the stand's height–diameter curve, or a lower bound below it,
+/// curvature; and stems hidden at breast height (behind shrubs or other stems) but seen at
+/// 2.5–7 m are found in a second look, their DBH from that stem curve's line (noted). A height far off the stand's height–diameter curve, or a lower bound below it,
 /// is replaced by the curve's (height_source = curve).
 ///
 /// Output columns: tree_id,x,y,z,dbh_m,height_m,lean_deg,n_points,n_slices,rmse_m,arc_coverage,

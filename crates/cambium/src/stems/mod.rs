@@ -81,6 +81,10 @@ pub struct Inventory {
     /// on a stem share one line of sight; wrong for a moving sensor's many.
     #[serde(default)]
     pub caliper: bool,
+    /// Look again for stems hidden at breast height but seen at 2.5–7 m (occluded by shrubs or
+    /// other stems from a single scan position), their DBH from the stem curve's line.
+    #[serde(default)]
+    pub hidden_base: bool,
 }
 
 fn default_min_curve() -> (usize, f64) {
@@ -112,6 +116,7 @@ impl Inventory {
             normalized: false,
             min_curve: default_min_curve(),
             caliper: true,
+            hidden_base: true,
         }
     }
 
@@ -120,6 +125,7 @@ impl Inventory {
             platform: Platform::Mls,
             fit_threshold: 0.025,
             caliper: false,
+            hidden_base: false,
             thin: 0.015,
             eps_range: (0.04, 0.15),
             ..Inventory::tls()
@@ -143,6 +149,7 @@ impl Inventory {
             slice_thickness: 0.2,
             height_voxel: 0.4,
             caliper: false,
+            hidden_base: false,
             ..Inventory::tls()
         }
     }
@@ -263,6 +270,42 @@ pub struct PlotCircle {
     pub r: f64,
 }
 
+/// The stem curves of candidates, from the points of the curve's height range.
+fn stem_curves(
+    cloud: &PointCloud,
+    hag: &[f64],
+    ground: &[bool],
+    origin: [f64; 2],
+    candidates: &[detect::Candidate],
+    p: &Inventory,
+) -> Vec<curve::Stem> {
+    // Stem-zone points, indexed in 2D (local coordinates).
+    let zone: Vec<usize> = (0..cloud.len())
+        .filter(|&i| {
+            !ground[i] && hag[i] >= p.curve.0 - p.slice_thickness && hag[i] <= p.curve.1 + p.slice_thickness
+        })
+        .collect();
+    let zone_xy: Vec<[f64; 2]> = zone
+        .iter()
+        .map(|&i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
+        .collect();
+    let zone_tree = KdTree::build(&zone_xy);
+    candidates
+        .iter()
+        .filter_map(|c| curve::stem_curve(cloud, hag, &zone, &zone_tree, origin, c, p))
+        .collect()
+}
+
+/// The settings of the second look, for stems seen only above breast height.
+fn hidden_base_settings(p: &Inventory) -> Inventory {
+    Inventory {
+        band: (3.0, 3.6),
+        curve: (2.5, 7.0),
+        min_curve: (p.min_curve.0.max(6), p.min_curve.1.max(1.5)),
+        ..p.clone()
+    }
+}
+
 /// Runs the whole inventory on a raw (unclassified) cloud.
 pub fn inventory(
     cloud: &PointCloud,
@@ -307,23 +350,43 @@ pub fn inventory(
     let det = detect::detect(cloud, &hag, &ground, origin, p);
     lap("stem candidates");
     progress.inc(1);
-    // Stem-zone points, indexed in 2D (local coordinates).
-    let zone: Vec<usize> = (0..cloud.len())
-        .filter(|&i| {
-            !ground[i] && hag[i] >= p.curve.0 - p.slice_thickness && hag[i] <= p.curve.1 + p.slice_thickness
-        })
-        .collect();
-    let zone_xy: Vec<[f64; 2]> = zone
-        .iter()
-        .map(|&i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
-        .collect();
-    let zone_tree = KdTree::build(&zone_xy);
-    let mut stems: Vec<curve::Stem> = det
-        .candidates
-        .iter()
-        .filter_map(|c| curve::stem_curve(cloud, &hag, &zone, &zone_tree, origin, c, p))
-        .collect();
+    let mut stems = stem_curves(cloud, &hag, &ground, origin, &det.candidates, p);
     curve::remove_duplicates(&mut stems);
+    if let Some(hp) = p
+        .hidden_base
+        .then(|| hidden_base_settings(p))
+        .filter(|_| p.min_curve.1 > 0.0)
+    {
+        // Stems hidden below (by shrubs, by other stems) but seen higher up: found in bands
+        // 2.4–4.8 m and measured at 2.5–7 m, DBH from the stem curve's line at 1.3 m.
+        let high = detect::detect(cloud, &hag, &ground, origin, &hp);
+        let fresh: Vec<detect::Candidate> = high
+            .candidates
+            .into_iter()
+            .filter(|c| {
+                stems.iter().all(|s| {
+                    let h = 0.5 * (hp.band.0 + hp.band.1) - 1.3;
+                    (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
+                })
+            })
+            .collect();
+        let mut more = stem_curves(cloud, &hag, &ground, origin, &fresh, &hp);
+        for s in &mut more {
+            let rest: Vec<&str> = s
+                .note
+                .split("; ")
+                .filter(|n| !n.is_empty() && !n.starts_with("few slices above the root flare"))
+                .collect();
+            let mut note = String::from("breast height hidden: DBH from the stem curve at 2.5–7 m");
+            for n in rest {
+                push_note(&mut note, n);
+            }
+            s.note = note;
+        }
+        tracing::info!("{} stems seen only above breast height", more.len());
+        stems.extend(more);
+        curve::remove_duplicates(&mut stems);
+    }
     lap("stem curves");
     progress.inc(1);
     let mut stem_of = vec![0u32; cloud.len()];
