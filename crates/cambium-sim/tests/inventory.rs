@@ -82,3 +82,68 @@ fn degenerate_clouds() {
         .to_string();
     assert!(e.contains("cloth"), "{e}");
 }
+
+#[test]
+fn stems_hidden_at_breast_height_are_found_higher_up() {
+    // Seed 14: tree 51's stem is hidden below 2.7 m from the scanner, seen above.
+    let p = ForestParams {
+        plot_size_m: 30.0,
+        buffer_m: 5.0,
+        density_per_ha: 400.0,
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, 14);
+    let cloud = tls::scan(
+        &g.scene,
+        &TlsParams {
+            step_deg: 0.12,
+            ..TlsParams::default()
+        },
+        14,
+    )
+    .into_cloud([0.0; 3]);
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let eval = |inv: &Inventory| {
+        let res = inventory(&cloud, inv, &NoProgress).unwrap();
+        let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
+        let r = evaluate(
+            &found,
+            &truth,
+            &EvalParams {
+                max_dist: 0.75,
+                min_dbh: 0.1,
+                plot: Some((0.0, 0.0, 15.0)),
+            },
+        );
+        (res, r)
+    };
+    let (res, with) = eval(&Inventory::tls());
+    let (_, without) = eval(&Inventory {
+        hidden_base: false,
+        ..Inventory::tls()
+    });
+    eprintln!(
+        "recall {:.3} (without the second look {:.3}), precision {:.3}",
+        with.recall, without.recall, with.precision
+    );
+    assert!(with.recall > without.recall && with.precision >= 0.95);
+    let hidden: Vec<&cambium::stems::Tree> = res
+        .trees
+        .iter()
+        .filter(|t| t.note.contains("breast height hidden"))
+        .collect();
+    assert!(!hidden.is_empty());
+    for t in hidden {
+        let near = g
+            .trees
+            .iter()
+            .min_by(|a, b| {
+                (a.x - t.x)
+                    .hypot(a.y - t.y)
+                    .total_cmp(&(b.x - t.x).hypot(b.y - t.y))
+            })
+            .unwrap();
+        let e = t.dbh_m.unwrap() - near.dbh_m;
+        assert!(e.abs() < 0.03, "tree at {:.1},{:.1}: DBH error {e}", t.x, t.y);
+    }
+}
