@@ -7,24 +7,30 @@ use cambium::stems::{inventory, Inventory};
 use cambium_sim::forest::{self, ForestParams};
 use cambium_sim::sensor::tls::{self, TlsParams};
 
-#[test]
-fn single_scan_tls_plot_with_shrubs_and_lean() {
+/// A 30 m plot (400 stems/ha, shrubs, lean) scanned once from its centre, 0.12° steps.
+fn single_scan(seed: u64, origin: [f64; 3]) -> (forest::Generated, cambium::PointCloud) {
     let p = ForestParams {
         plot_size_m: 30.0,
         buffer_m: 5.0,
         density_per_ha: 400.0,
         ..ForestParams::default()
     };
-    let g = forest::generate(&p, 11);
+    let g = forest::generate(&p, seed);
     let scan = tls::scan(
         &g.scene,
         &TlsParams {
             step_deg: 0.12,
             ..TlsParams::default()
         },
-        11,
+        seed,
     );
-    let cloud = scan.into_cloud([450_000.0, 5_300_000.0, 200.0]);
+    let cloud = scan.into_cloud(origin);
+    (g, cloud)
+}
+
+#[test]
+fn single_scan_tls_plot_with_shrubs_and_lean() {
+    let (g, cloud) = single_scan(11, [450_000.0, 5_300_000.0, 200.0]);
     let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
     let mut truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     for t in &mut truth {
@@ -86,22 +92,7 @@ fn degenerate_clouds() {
 #[test]
 fn stems_hidden_at_breast_height_are_found_higher_up() {
     // Seed 14: tree 51's stem is hidden below 2.7 m from the scanner, seen above.
-    let p = ForestParams {
-        plot_size_m: 30.0,
-        buffer_m: 5.0,
-        density_per_ha: 400.0,
-        ..ForestParams::default()
-    };
-    let g = forest::generate(&p, 14);
-    let cloud = tls::scan(
-        &g.scene,
-        &TlsParams {
-            step_deg: 0.12,
-            ..TlsParams::default()
-        },
-        14,
-    )
-    .into_cloud([0.0; 3]);
+    let (g, cloud) = single_scan(14, [0.0; 3]);
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let eval = |inv: &Inventory| {
         let res = inventory(&cloud, inv, &NoProgress).unwrap();
