@@ -28,6 +28,20 @@ fn single_scan(seed: u64, origin: [f64; 3]) -> (forest::Generated, cambium::Poin
     (g, cloud)
 }
 
+/// Trees ≥ 10 cm within 15 m of `centre`, matched within 0.75 m.
+fn score(trees: &[cambium::stems::Tree], truth: &[TreeRow], centre: [f64; 2]) -> cambium::eval::Report {
+    let found: Vec<TreeRow> = trees.iter().map(|t| t.row()).collect();
+    evaluate(
+        &found,
+        truth,
+        &EvalParams {
+            max_dist: 0.75,
+            min_dbh: 0.1,
+            plot: Some((centre[0], centre[1], 15.0)),
+        },
+    )
+}
+
 #[test]
 fn single_scan_tls_plot_with_shrubs_and_lean() {
     let (g, cloud) = single_scan(11, [450_000.0, 5_300_000.0, 200.0]);
@@ -37,16 +51,7 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
         t.x += 450_000.0;
         t.y += 5_300_000.0;
     }
-    let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
-    let r = evaluate(
-        &found,
-        &truth,
-        &EvalParams {
-            max_dist: 0.75,
-            min_dbh: 0.1,
-            plot: Some((450_000.0, 5_300_000.0, 15.0)),
-        },
-    );
+    let r = score(&res.trees, &truth, [450_000.0, 5_300_000.0]);
     eprintln!("{r:?}");
     assert!(r.precision >= 0.95, "precision {}", r.precision);
     assert!(r.recall >= 0.8, "recall {}", r.recall);
@@ -96,16 +101,7 @@ fn stems_hidden_at_breast_height_are_found_higher_up() {
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let eval = |inv: &Inventory| {
         let res = inventory(&cloud, inv, &NoProgress).unwrap();
-        let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
-        let r = evaluate(
-            &found,
-            &truth,
-            &EvalParams {
-                max_dist: 0.75,
-                min_dbh: 0.1,
-                plot: Some((0.0, 0.0, 15.0)),
-            },
-        );
+        let r = score(&res.trees, &truth, [0.0, 0.0]);
         (res, r)
     };
     let (res, with) = eval(&Inventory::tls());

@@ -185,15 +185,14 @@ fn keypoints(
             .filter(|&(di, dj)| ((di * di + dj * dj) as f64).sqrt() * cell <= radius)
             .collect()
     };
-    let neighbours = |k: usize, d: &[(isize, isize)]| -> Vec<usize> {
+    // The cells of a disc around cell k (no allocation: this runs for every cell).
+    fn neighbours(k: usize, d: &[(isize, isize)], nx: usize, ny: usize) -> impl Iterator<Item = usize> + '_ {
         let (i, j) = ((k % nx) as isize, (k / nx) as isize);
-        d.iter()
-            .filter_map(|&(di, dj)| {
-                let (a, b) = (i + di, j + dj);
-                (a >= 0 && b >= 0 && a < nx as isize && b < ny as isize).then(|| b as usize * nx + a as usize)
-            })
-            .collect()
-    };
+        d.iter().filter_map(move |&(di, dj)| {
+            let (a, b) = (i + di, j + dj);
+            (a >= 0 && b >= 0 && a < nx as isize && b < ny as isize).then(|| b as usize * nx + a as usize)
+        })
+    }
     let gdisc = disc(c.ground_window_m.max(cell));
     let ground: Vec<f64> = (0..nx * ny)
         .into_par_iter()
@@ -201,8 +200,7 @@ fn keypoints(
             if !top[k].is_finite() {
                 return f64::INFINITY;
             }
-            neighbours(k, &gdisc)
-                .into_iter()
+            neighbours(k, &gdisc, nx, ny)
                 .map(|kk| bottom[kk])
                 .fold(f64::INFINITY, f64::min)
         })
@@ -251,7 +249,7 @@ fn keypoints(
                 return None;
             }
             // Ties go to the lower index: one keypoint per plateau.
-            for kk in neighbours(k, &wdisc) {
+            for kk in neighbours(k, &wdisc, nx, ny) {
                 if strength[kk] > v || (strength[kk] == v && kk < k) {
                     return None;
                 }

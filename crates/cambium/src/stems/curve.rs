@@ -231,7 +231,10 @@ pub fn stem_curve(
     let use_slices: Vec<&Slice> = if upper.len() >= 3 {
         upper
     } else {
-        push_note(&mut note, "few slices above the root flare");
+        // Only a curve that reaches down into the flare has slices to distrust there.
+        if p.curve.0 < 0.8 {
+            push_note(&mut note, "few slices above the root flare");
+        }
         slices.iter().collect()
     };
     let hs: Vec<f64> = use_slices.iter().map(|s| s.h - 1.3).collect();

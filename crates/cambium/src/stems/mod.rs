@@ -352,11 +352,8 @@ pub fn inventory(
     progress.inc(1);
     let mut stems = stem_curves(cloud, &hag, &ground, origin, &det.candidates, p);
     curve::remove_duplicates(&mut stems);
-    if let Some(hp) = p
-        .hidden_base
-        .then(|| hidden_base_settings(p))
-        .filter(|_| p.min_curve.1 > 0.0)
-    {
+    if p.hidden_base && p.min_curve.1 > 0.0 {
+        let hp = hidden_base_settings(p);
         // Stems hidden below (by shrubs, by other stems) but seen higher up: found in bands
         // 2.4–4.8 m and measured at 2.5–7 m, DBH from the stem curve's line at 1.3 m.
         let high = detect::detect(cloud, &hag, &ground, origin, &hp);
@@ -372,14 +369,9 @@ pub fn inventory(
             .collect();
         let mut more = stem_curves(cloud, &hag, &ground, origin, &fresh, &hp);
         for s in &mut more {
-            let rest: Vec<&str> = s
-                .note
-                .split("; ")
-                .filter(|n| !n.is_empty() && !n.starts_with("few slices above the root flare"))
-                .collect();
             let mut note = String::from("breast height hidden: DBH from the stem curve at 2.5–7 m");
-            for n in rest {
-                push_note(&mut note, n);
+            if !s.note.is_empty() {
+                push_note(&mut note, &s.note);
             }
             s.note = note;
         }
