@@ -223,6 +223,13 @@ fn kasa(p: &[[f64; 2]]) -> Result<(f64, f64, f64), FitError> {
     Ok((a + m.mx, b + m.my, r2.sqrt()))
 }
 
+/// The length of (dx, dy). Coordinates here are metres near the origin, so the overflow guard
+/// of `f64::hypot` buys nothing, and it is several times slower than a square root.
+#[inline]
+fn norm(dx: f64, dy: f64) -> f64 {
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// Orthogonal least squares by Levenberg–Marquardt from a start.
 pub fn geometric_refine(p: &[[f64; 2]], start: (f64, f64, f64)) -> Result<(f64, f64, f64), FitError> {
     let m = moments(p);
@@ -230,7 +237,7 @@ pub fn geometric_refine(p: &[[f64; 2]], start: (f64, f64, f64)) -> Result<(f64, 
     let pts: Vec<[f64; 2]> = p.iter().map(|q| [q[0] - m.mx, q[1] - m.my]).collect();
     let cost = |a: f64, b: f64, r: f64| {
         pts.iter()
-            .map(|q| ((q[0] - a).hypot(q[1] - b) - r).powi(2))
+            .map(|q| (norm(q[0] - a, q[1] - b) - r).powi(2))
             .sum::<f64>()
     };
     let mut lambda = 1e-3;
@@ -241,7 +248,7 @@ pub fn geometric_refine(p: &[[f64; 2]], start: (f64, f64, f64)) -> Result<(f64, 
         let mut jte = [0.0f64; 3];
         for q in &pts {
             let (dx, dy) = (q[0] - a, q[1] - b);
-            let d = dx.hypot(dy).max(1e-12);
+            let d = norm(dx, dy).max(1e-12);
             let j = [-dx / d, -dy / d, -1.0];
             let e = d - r;
             for i in 0..3 {
@@ -345,14 +352,21 @@ fn ransac(p: &[[f64; 2]], s: &Ransac) -> Result<((f64, f64, f64), Vec<[f64; 2]>)
         let mut count = 0usize;
         let mut interior = 0usize;
         let mut err = 0.0;
+        // Squared bounds of the inlier annulus and of the interior disc: this loop runs
+        // iterations × points times, and a square root (let alone `hypot`) per point costs
+        // more than the rest of it together.
         let inner = c.2 - 3.0 * s.threshold;
+        let inner2 = if inner > 0.0 { inner * inner } else { -1.0 };
+        let lo = (c.2 - s.threshold).max(0.0);
+        let (lo2, hi2) = (lo * lo, (c.2 + s.threshold) * (c.2 + s.threshold));
         for q in p {
-            let d = (q[0] - c.0).hypot(q[1] - c.1);
-            let e = (d - c.2).abs();
-            if e <= s.threshold {
+            let (dx, dy) = (q[0] - c.0, q[1] - c.1);
+            let d2 = dx * dx + dy * dy;
+            if d2 >= lo2 && d2 <= hi2 {
+                let e = d2.sqrt() - c.2;
                 count += 1;
                 err += e * e;
-            } else if d < inner {
+            } else if d2 < inner2 {
                 interior += 1;
             }
         }
@@ -379,7 +393,7 @@ fn ransac(p: &[[f64; 2]], s: &Ransac) -> Result<((f64, f64, f64), Vec<[f64; 2]>)
         inliers = p
             .iter()
             .copied()
-            .filter(|q| ((q[0] - circle.0).hypot(q[1] - circle.1) - circle.2).abs() <= s.threshold)
+            .filter(|q| (norm(q[0] - circle.0, q[1] - circle.1) - circle.2).abs() <= s.threshold)
             .collect();
         if inliers.len() < 3 {
             break;
@@ -416,7 +430,7 @@ pub fn quality(p: &[[f64; 2]], (x, y, r): (f64, f64, f64)) -> Circle {
     let mut sectors = [false; 36];
     for q in p {
         let (dx, dy) = (q[0] - x, q[1] - y);
-        let d = dx.hypot(dy);
+        let d = norm(dx, dy);
         se += (d - r).powi(2);
         let a = dy.atan2(dx);
         sc += a.cos();
@@ -459,7 +473,7 @@ pub fn fit_circle_sampled(points: &[[f64; 2]], s: &Ransac, max_points: usize) ->
         inliers = points
             .iter()
             .copied()
-            .filter(|q| ((q[0] - circle.0).hypot(q[1] - circle.1) - circle.2).abs() <= s.threshold)
+            .filter(|q| (norm(q[0] - circle.0, q[1] - circle.1) - circle.2).abs() <= s.threshold)
             .collect();
         if inliers.len() < 3 {
             return Err(FitError::TooFewPoints {

@@ -9,6 +9,7 @@ use super::Inventory;
 use crate::cloud::PointCloud;
 use crate::cluster::{dbscan, k_distance_knee, Dbscan};
 use crate::fit::{fit_circle_sampled, Ransac};
+use rayon::prelude::*;
 
 /// A stem candidate, in the local frame (coordinates minus the inventory's origin).
 #[derive(Clone, Debug)]
@@ -100,7 +101,7 @@ fn thin(
         })
         .collect();
     // Sorting by key (then index) keeps the first point of each voxel, deterministically.
-    keyed.sort_unstable();
+    keyed.par_sort_unstable();
     keyed.dedup_by_key(|e| e.0);
     keyed
         .iter()
@@ -138,77 +139,85 @@ fn detect_band(pts: Vec<[f64; 3]>, p: &Inventory, band: (f64, f64), eps_known: O
         }
     }
     let band = band.1 - band.0;
+    // Clusters are independent: fit them on all cores, keeping the clusters' order.
+    let candidates = members
+        .par_iter()
+        .flat_map_iter(|m| cluster_stems(&pts, m, p, band))
+        .collect();
+    Detection { candidates, eps }
+}
+
+/// The stem circles in one cluster of the band (of height `band`), taken out one by one.
+fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64) -> Vec<Candidate> {
     let mut candidates = Vec::new();
-    for m in members {
-        if m.len() < 3 * p.min_pts {
-            continue;
-        }
-        let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
-        for &i in &m {
-            for k in 0..3 {
-                lo[k] = lo[k].min(pts[i][k]);
-                hi[k] = hi[k].max(pts[i][k]);
-            }
-        }
-        if hi[2] - lo[2] < 0.4 * band {
-            tracing::debug!(
-                x = lo[0],
-                y = lo[1],
-                dz = hi[2] - lo[2],
-                "cluster rejected: too flat for a stem"
-            );
-            continue;
-        }
-        // A cluster may hold a stem and the shrub or branch touching it, or two stems: take
-        // circles out of it one by one while they look like stems.
-        let mut xy: Vec<[f64; 2]> = m.iter().map(|&i| [pts[i][0], pts[i][1]]).collect();
-        for round in 0..4 {
-            if xy.len() < 3 * p.min_pts {
-                break;
-            }
-            let how = Ransac {
-                threshold: 1.5 * p.fit_threshold,
-                iterations: 250,
-                seed: p.seed ^ round,
-                min_r: 0.5 * p.min_dbh,
-                max_r: 0.5 * p.max_dbh,
-                interior_penalty: 2.0,
-            };
-            let Ok(c) = fit_circle_sampled(&xy, &how, 1500) else {
-                break;
-            };
-            // A stem's section is hollow: few points well inside the circle.
-            let inside = xy
-                .iter()
-                .filter(|q| (q[0] - c.x).hypot(q[1] - c.y) < 0.7 * c.r)
-                .count();
-            let compact = round == 0 && (hi[0] - lo[0]).hypot(hi[1] - lo[1]) <= 1.5 * p.max_dbh + 0.3;
-            let enough = if compact {
-                c.n as f64 >= 0.4 * xy.len() as f64
-            } else {
-                c.n >= 3 * p.min_pts
-            };
-            if !enough || c.arc_coverage < 0.08 || inside as f64 > 0.15 * c.n as f64 {
-                tracing::debug!(
-                    x = c.x,
-                    y = c.y,
-                    r = c.r,
-                    inliers = c.n,
-                    n = xy.len(),
-                    inside,
-                    "no (more) stem circles in the cluster"
-                );
-                break;
-            }
-            candidates.push(Candidate {
-                x: c.x,
-                y: c.y,
-                r: c.r,
-                n: c.n,
-            });
-            let reach = c.r + 3.0 * p.fit_threshold;
-            xy.retain(|q| (q[0] - c.x).hypot(q[1] - c.y) > reach);
+    if m.len() < 3 * p.min_pts {
+        return candidates;
+    }
+    let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
+    for &i in m {
+        for k in 0..3 {
+            lo[k] = lo[k].min(pts[i][k]);
+            hi[k] = hi[k].max(pts[i][k]);
         }
     }
-    Detection { candidates, eps }
+    if hi[2] - lo[2] < 0.4 * band {
+        tracing::debug!(
+            x = lo[0],
+            y = lo[1],
+            dz = hi[2] - lo[2],
+            "cluster rejected: too flat for a stem"
+        );
+        return candidates;
+    }
+    // A cluster may hold a stem and the shrub or branch touching it, or two stems: take
+    // circles out of it one by one while they look like stems.
+    let mut xy: Vec<[f64; 2]> = m.iter().map(|&i| [pts[i][0], pts[i][1]]).collect();
+    for round in 0..4 {
+        if xy.len() < 3 * p.min_pts {
+            break;
+        }
+        let how = Ransac {
+            threshold: 1.5 * p.fit_threshold,
+            iterations: 250,
+            seed: p.seed ^ round,
+            min_r: 0.5 * p.min_dbh,
+            max_r: 0.5 * p.max_dbh,
+            interior_penalty: 2.0,
+        };
+        let Ok(c) = fit_circle_sampled(&xy, &how, 1500) else {
+            break;
+        };
+        // A stem's section is hollow: few points well inside the circle.
+        let inside = xy
+            .iter()
+            .filter(|q| (q[0] - c.x).hypot(q[1] - c.y) < 0.7 * c.r)
+            .count();
+        let compact = round == 0 && (hi[0] - lo[0]).hypot(hi[1] - lo[1]) <= 1.5 * p.max_dbh + 0.3;
+        let enough = if compact {
+            c.n as f64 >= 0.4 * xy.len() as f64
+        } else {
+            c.n >= 3 * p.min_pts
+        };
+        if !enough || c.arc_coverage < 0.08 || inside as f64 > 0.15 * c.n as f64 {
+            tracing::debug!(
+                x = c.x,
+                y = c.y,
+                r = c.r,
+                inliers = c.n,
+                n = xy.len(),
+                inside,
+                "no (more) stem circles in the cluster"
+            );
+            break;
+        }
+        candidates.push(Candidate {
+            x: c.x,
+            y: c.y,
+            r: c.r,
+            n: c.n,
+        });
+        let reach = c.r + 3.0 * p.fit_threshold;
+        xy.retain(|q| (q[0] - c.x).hypot(q[1] - c.y) > reach);
+    }
+    candidates
 }

@@ -8,6 +8,7 @@
 
 use crate::cloud::PointCloud;
 use crate::index::FxHashMap;
+use rayon::prelude::*;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -64,7 +65,7 @@ pub fn segment(
             )
         })
         .collect();
-    keyed.sort_unstable();
+    keyed.par_sort_unstable();
     // Voxels: key, top height, point count, seed tree.
     let mut keys: Vec<[i32; 3]> = Vec::new();
     let mut top: Vec<f64> = Vec::new();

@@ -19,6 +19,7 @@ use crate::cloud::PointCloud;
 use crate::index::KdTree;
 use crate::io::Progress;
 use crate::terrain::{self, Collision, Csf, Tin};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The kind of scanner: sets defaults for noise, density and the breast-height band.
@@ -291,7 +292,7 @@ fn stem_curves(
         .collect();
     let zone_tree = KdTree::build(&zone_xy);
     candidates
-        .iter()
+        .par_iter()
         .filter_map(|c| curve::stem_curve(cloud, hag, &zone, &zone_tree, origin, c, p))
         .collect()
 }

@@ -124,6 +124,17 @@ impl Tin {
 
     /// Ground height at (x, y), using and updating a locate hint.
     fn height_hinted(&self, x: f64, y: f64, hint: &mut Option<FixedVertexHandle>) -> f64 {
+        self.height_and_triangle(x, y, hint).0
+    }
+
+    /// Ground height at (x, y) and, when (x, y) falls inside a face, that triangle (for the
+    /// next query's fast path), using and updating a locate hint.
+    fn height_and_triangle(
+        &self,
+        x: f64,
+        y: f64,
+        hint: &mut Option<FixedVertexHandle>,
+    ) -> (f64, Option<Tri>) {
         let q = Point2::new(x - self.ox, y - self.oy);
         let pos = match *hint {
             Some(h) => self.tri.locate_with_hint(q, h),
@@ -132,7 +143,7 @@ impl Tin {
         match pos {
             PositionInTriangulation::OnVertex(v) => {
                 *hint = Some(v);
-                self.tri.vertex(v).data().z
+                (self.tri.vertex(v).data().z, None)
             }
             PositionInTriangulation::OnEdge(e) => {
                 let e = self.tri.directed_edge(e);
@@ -145,36 +156,28 @@ impl Tin {
                 } else {
                     0.0
                 };
-                a.data().z * (1.0 - t) + b.data().z * t
+                (a.data().z * (1.0 - t) + b.data().z * t, None)
             }
             PositionInTriangulation::OnFace(f) => {
                 let f = self.tri.face(f);
                 let w = f.barycentric_interpolation(q);
                 let v = f.vertices();
                 *hint = Some(v[0].fix());
-                w[0] * v[0].data().z + w[1] * v[1].data().z + w[2] * v[2].data().z
+                let z = w[0] * v[0].data().z + w[1] * v[1].data().z + w[2] * v[2].data().z;
+                let tri = Tri {
+                    p: [0, 1, 2].map(|k| {
+                        let p = v[k].position();
+                        [p.x, p.y, v[k].data().z]
+                    }),
+                };
+                (z, Some(tri))
             }
             PositionInTriangulation::OutsideOfConvexHull(e) => {
                 *hint = Some(self.tri.directed_edge(e).from().fix());
-                self.idw(x, y)
+                (self.idw(x, y), None)
             }
-            PositionInTriangulation::NoTriangulation => self.idw(x, y),
+            PositionInTriangulation::NoTriangulation => (self.idw(x, y), None),
         }
-    }
-
-    /// The triangle holding (x, y), found from a vertex hint.
-    fn triangle_at(&self, x: f64, y: f64, hint: Option<FixedVertexHandle>) -> Option<Tri> {
-        let q = Point2::new(x - self.ox, y - self.oy);
-        let PositionInTriangulation::OnFace(f) = self.tri.locate_with_hint(q, hint?) else {
-            return None;
-        };
-        let v = self.tri.face(f).vertices();
-        Some(Tri {
-            p: [0, 1, 2].map(|k| {
-                let p = v[k].position();
-                [p.x, p.y, v[k].data().z]
-            }),
-        })
     }
 
     /// Ground height at (x, y).
@@ -183,18 +186,17 @@ impl Tin {
     }
 
     /// Ground heights at many positions, in parallel. The queries are visited in spatial order
-    /// (serpentine rows of 2 m cells) so that each starts next to the previous one whatever the
-    /// order of the points (a SLAM cloud's is jumpy), and most fall in the previous triangle.
+    /// (the Z-order of 0.25 m cells) so that each starts next to the previous one whatever the
+    /// order of the points (a SLAM cloud's is jumpy, a scan's sweeps from near to far), and most
+    /// fall in the previous triangle.
     pub fn heights(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
         let mut order: Vec<(u64, u32)> = x
             .par_iter()
             .zip(y.par_iter())
             .enumerate()
             .map(|(i, (&a, &b))| {
-                let cx = ((a - self.ox) / 2.0).floor().clamp(-1e9, 1e9) as i64 + (1 << 31);
-                let cy = ((b - self.oy) / 2.0).floor().clamp(-1e9, 1e9) as i64 + (1 << 31);
-                let cx = if cy & 1 == 1 { (1i64 << 32) - cx } else { cx };
-                (((cy as u64) << 32) | (cx as u64 & 0xffff_ffff), i as u32)
+                let cell = |v: f64| ((v / 0.25).floor().clamp(-2e9, 2e9) as i64 + (1 << 31)) as u32;
+                (morton(cell(a - self.ox), cell(b - self.oy)), i as u32)
             })
             .collect();
         order.par_sort_unstable();
@@ -213,8 +215,10 @@ impl Tin {
                         {
                             return (i, z);
                         }
-                        let z = self.height_hinted(qx, qy, &mut hint);
-                        last = self.triangle_at(qx, qy, hint);
+                        let (z, tri) = self.height_and_triangle(qx, qy, &mut hint);
+                        if tri.is_some() {
+                            last = tri;
+                        }
                         (i, z)
                     })
                     .collect::<Vec<_>>()
@@ -226,6 +230,20 @@ impl Tin {
         }
         out
     }
+}
+
+/// The Z-order (Morton) key of a cell: the bits of x and y interleaved.
+fn morton(x: u32, y: u32) -> u64 {
+    fn spread(v: u32) -> u64 {
+        let mut v = v as u64;
+        v = (v | (v << 16)) & 0x0000_ffff_0000_ffff;
+        v = (v | (v << 8)) & 0x00ff_00ff_00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f_0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333_3333_3333;
+        v = (v | (v << 1)) & 0x5555_5555_5555_5555;
+        v
+    }
+    spread(x) | (spread(y) << 1)
 }
 
 /// A triangle of the TIN, for the fast path of repeated queries.
