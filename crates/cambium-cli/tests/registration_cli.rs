@@ -264,6 +264,18 @@ fn density_voxels_and_change() {
     assert_eq!(c["blocks"].as_array().unwrap().len(), 3);
     assert_eq!(c["blocks"][2]["change"]["removed"], 0);
     assert!(c["weight_fit"]["r2"].as_f64().unwrap() > 0.9, "{c}");
+    // The removed wood: in total, and none in the block where nothing changed. (This grid of
+    // points is too sparse for a width: its removed points are counted but unmeasured.)
+    let wood = c["removed_wood"]["volume_m3"].as_f64().unwrap();
+    assert!(
+        wood >= 0.0 && c["removed_wood"]["removed_points"].as_u64().unwrap() > 0,
+        "{c}"
+    );
+    assert_eq!(c["blocks"][2]["removed_wood_m3"].as_f64().unwrap(), 0.0);
+    let per_block: f64 = (0..3)
+        .map(|k| c["blocks"][k]["removed_wood_m3"].as_f64().unwrap())
+        .sum();
+    assert!(per_block <= wood * (1.0 + 1e-9), "{c}");
     let bad = d.path().join("badw.csv");
     std::fs::write(&bad, "id,weight\nnorth,1\n").unwrap();
     let (code, _, err) = cambium(&[

@@ -1,7 +1,7 @@
 //! Thick vs thin branches on a simulated orchard scanned by TLS, against the simulator's true
-//! branch diameters; and the voxel change of pruning.
+//! branch diameters; the voxel change of pruning and the wood volume it removed.
 
-use cambium::branches::{change, local_width, point_density, thick_by_density};
+use cambium::branches::{change, local_width, point_density, removed_wood, thick_by_density, WoodVolume};
 use cambium_sim::orchard::{self, OrchardParams};
 use cambium_sim::sensor::tls::{self, TlsParams};
 
@@ -50,4 +50,18 @@ fn thick_branches_by_local_width_and_by_density() {
     let (c, _) = change(&pts, &apts, 0.1, &[]);
     eprintln!("voxels: removed {} added {} kept {}", c.removed, c.added, c.kept);
     assert!(c.removed > 5 * c.added.max(1));
+    // The wood it removed, from the removed points, against the pruned branches' volume.
+    let truth: f64 = o.branches.iter().filter(|b| b.pruned).map(|b| b.volume_m3).sum();
+    let w = removed_wood(&pts, &apts, &WoodVolume::default());
+    let rel = w.volume_m3 / truth - 1.0;
+    eprintln!(
+        "removed wood {:.5} m³ vs pruned {truth:.5} m³ ({:+.1} %), {} points, {:.1} m of branch",
+        w.volume_m3,
+        100.0 * rel,
+        w.removed_points,
+        w.length_m
+    );
+    // Measured +24 % here (+7 to +13 % on 15-tree rows scanned from the alleys, +41 % on three
+    // trees scanned from four corners): the widths of twigs near forks and crossings run high.
+    assert!(rel > -0.3 && rel < 0.35, "{rel}");
 }

@@ -153,6 +153,10 @@ pub struct ChangeArgs {
     pub after: PathBuf,
     #[arg(long, default_value_t = 0.1)]
     pub size: f64,
+    /// A point before counts as removed when no point after lies within this distance (m), for
+    /// the removed wood volume; it must exceed the after cloud's spacing and noise on branches
+    #[arg(long, default_value_t = 0.025)]
+    pub gap: f64,
     #[arg(long)]
     pub blocks: Option<PathBuf>,
     #[arg(long)]
@@ -211,7 +215,20 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
             })
             .collect(),
     };
+    if !(a.gap > 0.0 && a.gap.is_finite()) {
+        bail!("--gap must be a positive distance in metres");
+    }
     let (all, per) = branches::change(&before, &after, a.size, &blocks);
+    let wood = branches::removed_wood(
+        &before,
+        &after,
+        &branches::WoodVolume {
+            gap_m: a.gap,
+            ..Default::default()
+        },
+    );
+    let wood_in =
+        |b: &Block| wood.volume_where(&before, |q| (0..3).all(|k| q[k] >= b.min[k] && q[k] <= b.max[k]));
     let fit = match &a.weights {
         None => None,
         Some(p) => {
@@ -230,23 +247,30 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
         }
     };
     if a.json {
-        let blocks: Vec<serde_json::Value> = per
+        let rows: Vec<serde_json::Value> = per
             .iter()
-            .map(|(id, c)| serde_json::json!({"id": id, "change": c}))
+            .zip(&blocks)
+            .map(|((id, c), b)| serde_json::json!({"id": id, "change": c, "removed_wood_m3": wood_in(b)}))
             .collect();
         println!(
             "{}",
-            serde_json::json!({"total": all, "blocks": blocks, "weight_fit": fit})
+            serde_json::json!({"total": all, "removed_wood": wood, "blocks": rows, "weight_fit": fit})
         );
     } else {
         println!(
             "voxels {} m: kept {}, removed {} ({:.4} m³), added {} ({:.4} m³); before {:.4} m³, after {:.4} m³",
             all.size_m, all.kept, all.removed, all.removed_m3, all.added, all.added_m3, all.before_m3, all.after_m3
         );
-        for (id, c) in &per {
+        println!(
+            "removed wood (from the {} points with no point after within {} m): {:.5} m³ along {:.1} m of branch",
+            wood.removed_points, a.gap, wood.volume_m3, wood.length_m
+        );
+        for ((id, c), b) in per.iter().zip(&blocks) {
             println!(
-                "  {id}: removed {:.4} m³, added {:.4} m³",
-                c.removed_m3, c.added_m3
+                "  {id}: removed {:.4} m³, added {:.4} m³, removed wood {:.5} m³",
+                c.removed_m3,
+                c.added_m3,
+                wood_in(b)
             );
         }
         if let Some(f) = &fit {

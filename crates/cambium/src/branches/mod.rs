@@ -7,10 +7,15 @@
 //! density are classified thick.
 //!
 //! Change: both clouds are voxelised on one grid (anchored at a common origin); a voxel occupied
-//! before and empty after is removed, the reverse added; volumes are counts × size³.
+//! before and empty after is removed, the reverse added; volumes are counts × size³. That is the
+//! study's occupancy volume (a 1 cm twig fills a 10 cm voxel); the wood volume removed is
+//! estimated from the removed points themselves, see [`removed_wood`].
 
 use crate::index::{KdTree, VoxelIndex};
 use serde::Serialize;
+
+mod pruned;
+pub use pruned::{removed_wood, RemovedWood, WoodVolume};
 
 /// Point density (points / m³) of every point within `radius_m`.
 pub fn point_density(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
