@@ -2,6 +2,8 @@
 //! a prior within 10 m; every method with a prior (search radius 30 m) and the default without
 //! one. Prints success rates, errors and time per plot.
 //! Run: `cargo run --release -p cambium-sim --example locate_bench [SIZE_M] [PLOTS] [SEED]`.
+//! `WRITE=DIR` also writes the maps as CSV (global.csv, plot_K.csv, batch.csv for `cambium
+//! locate --batch`, truth.csv) for side-by-side runs of other matchers (bench/compare_locate.sh).
 
 use cambium::locate::{locate, GlobalMap, LocateMethod, MatchKind, Prior, Stem, TreePs};
 use cambium_sim::stemmap::{self, AlsMapParams, StandParams, TlsMapParams};
@@ -43,6 +45,10 @@ fn main() {
         (se / n_t as f64).sqrt(),
         off / n_t as f64
     );
+    if let Ok(dir) = std::env::var("WRITE") {
+        write_files(std::path::Path::new(&dir), &g, &plots);
+        eprintln!("wrote the global map, the local maps, batch.csv and truth.csv to {dir}");
+    }
     let t1 = Instant::now();
     let gm = GlobalMap::new(
         g.iter()
@@ -130,4 +136,35 @@ fn main() {
             per * 1e3
         );
     }
+}
+
+/// The maps as CSV files: global.csv (x,y,dbh_m,height_m), plot_K.csv (x,y,dbh_m in the
+/// sensor's frame), batch.csv (plot_id,local,prior_x,prior_y,prior_radius_m) and truth.csv
+/// (plot_id,x,y,heading_deg: the sensor in the global frame).
+fn write_files(
+    dir: &std::path::Path,
+    g: &[stemmap::MapStem],
+    plots: &[(stemmap::PlotTruth, Vec<stemmap::MapStem>)],
+) {
+    use std::fmt::Write;
+    std::fs::create_dir_all(dir).unwrap();
+    let mut s = String::from("x,y,dbh_m,height_m\n");
+    for q in g {
+        let _ = writeln!(s, "{:.3},{:.3},{:.4},{:.2}", q.x, q.y, q.dbh_m, q.height_m);
+    }
+    std::fs::write(dir.join("global.csv"), s).unwrap();
+    let mut batch = String::from("plot_id,local,prior_x,prior_y,prior_radius_m\n");
+    let mut truth = String::from("plot_id,x,y,heading_deg\n");
+    for (t, local) in plots {
+        let mut s = String::from("x,y,dbh_m\n");
+        for q in local {
+            let _ = writeln!(s, "{:.3},{:.3},{:.4}", q.x, q.y, q.dbh_m);
+        }
+        let name = format!("plot_{}.csv", t.plot_id);
+        std::fs::write(dir.join(&name), s).unwrap();
+        let _ = writeln!(batch, "{},{name},{:.3},{:.3},30", t.plot_id, t.prior_x, t.prior_y);
+        let _ = writeln!(truth, "{},{:.3},{:.3},{:.3}", t.plot_id, t.x, t.y, t.heading_deg);
+    }
+    std::fs::write(dir.join("batch.csv"), batch).unwrap();
+    std::fs::write(dir.join("truth.csv"), truth).unwrap();
 }
