@@ -12,7 +12,9 @@ venv=$root/bench/.venv
 if [ ! -x "$venv/bin/python" ]; then python3 -m venv "$venv"; fi
 "$venv/bin/pip" install -q --disable-pip-version-check numpy cloth-simulation-filter
 cd "$root"
-cargo build -q --release -p cambium-cli -p cambium --example csf_labels
+# The CLI and the example separately: `--example` would narrow both packages to examples.
+cargo build -q --release -p cambium-cli
+cargo build -q --release -p cambium --example csf_labels
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 get() { echo "$1" | sed -n "s/^$2=//p"; }

@@ -16,7 +16,9 @@ fi
 "$venv/bin/python" -c "import open3d" 2>/dev/null || "$venv/bin/pip" install -q --disable-pip-version-check numpy open3d
 # Open3D links libusb; on Debian: apt-get install libusb-1.0-0
 cd "$root"
-cargo build -q --release -p cambium-cli -p cambium --example icp_time
+# The CLI and the example separately: `--example` would narrow both packages to examples.
+cargo build -q --release -p cambium-cli
+cargo build -q --release -p cambium --example icp_time
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 ./target/release/cambium convert "$file" "$tmp/all.ply" -q

@@ -14,7 +14,9 @@ if [ ! -x "$venv/bin/python" ]; then
   "$venv/bin/pip" install -q --disable-pip-version-check numpy scipy
 fi
 cd "$root"
-cargo build -q --release -p cambium-cli -p cambium --example radius_counts
+# The CLI and the example separately: `--example` would narrow both packages to examples.
+cargo build -q --release -p cambium-cli
+cargo build -q --release -p cambium --example radius_counts
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 ./target/release/cambium convert "$file" "$tmp/points.ply" -q

@@ -15,7 +15,9 @@ if [ ! -x "$sylva_venv/bin/sylva" ]; then
   "$sylva_venv/bin/pip" install -q --disable-pip-version-check sylva-rs==0.3.0
 fi
 cd "$root"
-cargo build -q --release -p cambium-cli -p cambium-sim --example locate_bench
+# The CLI and the example separately: `--example` would narrow both packages to examples.
+cargo build -q --release -p cambium-cli
+cargo build -q --release -p cambium-sim --example locate_bench
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 WRITE=$tmp ONLY=99 ./target/release/examples/locate_bench "$size" "$plots" "$seed" 2>&1 | grep -v "^global index"

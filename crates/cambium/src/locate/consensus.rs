@@ -14,7 +14,7 @@
 //!    scores `min_margin` less (in log-likelihood): a plot whose few stems fit in several places gets
 //!    `no_solution` rather than a confident wrong answer.
 
-use super::{kabsch, GlobalMap, MatchPair, Prior, Rigid, Solution, Stem};
+use super::{kabsch, GlobalMap, MatchPair, NearGrid, Prior, Rigid, Solution, Stem};
 use crate::index::KdTree;
 use rayon::prelude::*;
 
@@ -312,7 +312,21 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         p.heading_deg
             .map(|h| (h.to_radians(), p.heading_tol_deg.to_radians()))
     });
-    let grid = g.near_grid(m.inlier_m);
+    // With a prior, a grid of the prior's window only: a few tens of kilobytes that stay in
+    // cache, where the whole map's grid (100 MB for a million trees) misses on every lookup.
+    let grid = match prior {
+        Some(p) => {
+            let r = p.radius_m + reach + 2.0 * m.inlier_m;
+            let window: Vec<Stem> = g
+                .tree
+                .within(&[p.x, p.y], r)
+                .into_iter()
+                .map(|k| g.stems[k])
+                .collect();
+            NearGrid::build(&window, m.inlier_m).map(std::sync::Arc::new)
+        }
+        None => g.near_grid(m.inlier_m),
+    };
     // The per-stem term of `Ctx::score` at each distance code, without DBH.
     let pc = m.completeness;
     let table: Vec<f32> = (0..256)
@@ -397,7 +411,8 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                             ],
                         };
                         if let Some(p) = prior {
-                            if (tf.t[0] - p.x).hypot(tf.t[1] - p.y) > p.radius_m + m.inlier_m {
+                            let (dx, dy, lim) = (tf.t[0] - p.x, tf.t[1] - p.y, p.radius_m + m.inlier_m);
+                            if dx * dx + dy * dy > lim * lim {
                                 continue;
                             }
                         }

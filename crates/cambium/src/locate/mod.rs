@@ -101,7 +101,7 @@ pub(crate) struct NearGrid {
 }
 
 impl NearGrid {
-    fn build(stems: &[Stem], r: f64) -> Option<NearGrid> {
+    pub(crate) fn build(stems: &[Stem], r: f64) -> Option<NearGrid> {
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for s in stems.iter().filter(|s| s.x.is_finite() && s.y.is_finite()) {
             x0 = x0.min(s.x);
@@ -127,7 +127,7 @@ impl NearGrid {
             for j in (cj - k).max(0)..=(cj + k).min(ny as i64 - 1) {
                 for i in (ci - k).max(0)..=(ci + k).min(nx as i64 - 1) {
                     let (cx, cy) = (x0 + (i as f64 + 0.5) * cell, y0 + (j as f64 + 0.5) * cell);
-                    let dist = (cx - s.x).hypot(cy - s.y);
+                    let dist = ((cx - s.x).powi(2) + (cy - s.y).powi(2)).sqrt();
                     if dist <= r {
                         let v = (dist / r * 250.0).round() as u8;
                         let c = &mut d[j as usize * nx + i as usize];
