@@ -74,7 +74,7 @@ fn main() {
             LocateMethod::TreePs(TreePs::new(MatchKind::SpatialDbh)),
             true,
         ),
-        ("consensus, no prior", LocateMethod::default(), false),
+        ("consensus, no prior", no_prior_method(), false),
     ];
     for (mi, (name, m, with_prior)) in methods.into_iter().enumerate() {
         if only.is_some_and(|o| o != mi) {
@@ -167,4 +167,24 @@ fn write_files(
     }
     std::fs::write(dir.join("batch.csv"), batch).unwrap();
     std::fs::write(dir.join("truth.csv"), truth).unwrap();
+}
+
+/// The default matcher, with the no-prior search settings overridable for experiments:
+/// ANCHORS (stems), PAIR_TOL (m), GATE (DBH sd), TOP_K.
+fn no_prior_method() -> LocateMethod {
+    let mut c = cambium::locate::Consensus::default();
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("ANCHORS") {
+        c.anchor_stems = v as usize;
+    }
+    if let Some(v) = env("PAIR_TOL") {
+        c.pair_tol_free_m = v;
+    }
+    if let Some(v) = env("GATE") {
+        c.dbh_gate_free = v;
+    }
+    if let Some(v) = env("TOP_K") {
+        c.top_k = v as usize;
+    }
+    LocateMethod::Consensus(c)
 }

@@ -33,10 +33,12 @@ pub struct Consensus {
     /// Pairs whose DBH differ by more than this many `dbh_sd_m` are not hypotheses (3).
     pub dbh_gate: f64,
     /// Without a prior the search covers the whole map: tighter tolerances (1.2 m, 2 sd) keep
-    /// it under ~1.5 s on 100 000 trees, at the cost of some plots.
+    /// it under 2 s on 120 000 trees (with 10 anchors), at the cost of some plots.
     pub pair_tol_free_m: f64,
     pub dbh_gate_free: f64,
-    /// The thickest this-many local stems form the anchor pairs (8; 10 with a prior).
+    /// The thickest this-many local stems form the anchor pairs (10; 14 with a prior). Without
+    /// a prior, 8 anchors solve 72 % of our test plots in 1.1 s, 10 solve 80 % in 1.9 s: the
+    /// more anchors, the likelier a pair of them is in the airborne map.
     pub anchor_stems: usize,
     pub anchor_stems_with_prior: usize,
     pub min_pair_m: f64,
@@ -77,7 +79,7 @@ impl Default for Consensus {
             dbh_sd_m: 0.08,
             dbh_gate: 3.0,
             dbh_gate_free: 2.0,
-            anchor_stems: 8,
+            anchor_stems: 10,
             anchor_stems_with_prior: 14,
             min_pair_m: 3.0,
             max_pair_m: 30.0,
@@ -243,6 +245,27 @@ fn keep_best(v: &mut Vec<(f64, Rigid)>, k: usize) {
     }
 }
 
+/// One hypothesis per 0.25 m × 0.25 m × 0.5° cell of transforms, the best scoring: many anchor
+/// pairs propose the same alignment, and on a regular pattern its copies would crowd the
+/// rivals the ambiguity test needs out of the `top_k`.
+fn dedup(v: &mut Vec<(f64, Rigid)>) {
+    let key = |tf: &Rigid| {
+        (
+            (tf.t[0] / 0.25).round() as i64,
+            (tf.t[1] / 0.25).round() as i64,
+            (tf.theta.to_degrees().rem_euclid(360.0) / 0.5).round() as i64 % 720,
+        )
+    };
+    let mut keyed: Vec<((i64, i64, i64), (f64, Rigid))> = v.drain(..).map(|h| (key(&h.1), h)).collect();
+    keyed.sort_by(|a, b| {
+        a.0.cmp(&b.0)
+            .then(b.1 .0.total_cmp(&a.1 .0))
+            .then(a.1 .1.t[0].total_cmp(&b.1 .1.t[0]))
+    });
+    keyed.dedup_by_key(|h| h.0);
+    v.extend(keyed.into_iter().map(|h| h.1));
+}
+
 fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
     d.min(std::f64::consts::TAU - d)
@@ -298,16 +321,6 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
             m.min_pair_m, m.max_pair_m
         ));
     }
-    // Global stems that can stand for local stem i.
-    let candidates = |i: usize| -> Vec<usize> {
-        match prior {
-            Some(p) => {
-                let reach = p.radius_m + local[i].x.hypot(local[i].y) + m.inlier_m;
-                g.tree.within(&[p.x, p.y], reach)
-            }
-            None => (0..g.stems.len()).collect(),
-        }
-    };
     let heading = prior.and_then(|p| {
         p.heading_deg
             .map(|h| (h.to_radians(), p.heading_tol_deg.to_radians()))
@@ -358,107 +371,163 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
     let close_code = grid
         .as_ref()
         .map(|gr| ((m.prefilter_m / gr.distance(250)) * 250.0).min(250.0) as u8);
-    let hyps: Vec<(f64, Rigid)> = by_first
-        .par_iter()
-        .flat_map_iter(|(i, js)| {
+    // Each anchor's partners, sorted by their distance to it: a global pair's distance then
+    // finds its candidate partners by binary search.
+    struct Group {
+        i: usize,
+        li: [f64; 2],
+        reach: f64,
+        /// (partner, distance, its position, the direction to it (rad), the other anchors'
+        /// positions)
+        others: Vec<(usize, f64, [f64; 2], f64, Vec<[f64; 2]>)>,
+    }
+    let groups: Vec<Group> = by_first
+        .iter()
+        .map(|(i, js)| {
             let i = *i;
-            let li = [local[i].x, local[i].y];
-            let reach = js.iter().map(|x| x.1).fold(0.0, f64::max) + pair_tol;
-            let others: Vec<(usize, f64, [f64; 2], Vec<[f64; 2]>)> = js
+            let mut others: Vec<(usize, f64, [f64; 2], f64, Vec<[f64; 2]>)> = js
                 .iter()
                 .map(|&(j, d)| {
-                    let lj = [local[j].x, local[j].y];
                     let checks = anchors
                         .iter()
                         .filter(|&&c| c != i && c != j)
                         .map(|&c| [local[c].x, local[c].y])
                         .collect();
-                    (j, d, lj, checks)
+                    let dir = (local[j].y - local[i].y).atan2(local[j].x - local[i].x);
+                    (j, d, [local[j].x, local[j].y], dir, checks)
                 })
                 .collect();
+            others.sort_by(|a, b| a.1.total_cmp(&b.1));
+            Group {
+                i,
+                li: [local[i].x, local[i].y],
+                reach: js.iter().map(|x| x.1).fold(0.0, f64::max) + pair_tol,
+                others,
+            }
+        })
+        .collect();
+    // Global stems that can stand for some anchor: one disc query around each serves every
+    // anchor it can stand for.
+    let firsts: Vec<usize> = match prior {
+        Some(p) => {
+            let far = groups.iter().map(|g| g.li[0].hypot(g.li[1])).fold(0.0, f64::max);
+            g.tree.within(&[p.x, p.y], p.radius_m + far + m.inlier_m)
+        }
+        None => (0..g.stems.len()).collect(),
+    };
+    // Chunks small enough to keep both cores busy on a prior's few hundred stems.
+    let chunk = (firsts.len() / 64).clamp(4, 512);
+    let hyps: Vec<(f64, Rigid)> = firsts
+        .par_chunks(chunk)
+        .flat_map_iter(|ks| {
             let mut out = Vec::new();
-            for k in candidates(i) {
+            // (global stem, distance, direction from k (rad))
+            let mut disc: Vec<(usize, f64, f64)> = Vec::new();
+            let mut open: Vec<&Group> = Vec::new();
+            for &k in ks {
                 let gk = &g.stems[k];
-                if !cx.dbh_ok(local[i].dbh_m, gk.dbh_m) {
+                // The anchors this global stem can stand for: within reach of the prior (as far
+                // from it as the anchor may be from the sensor) and of a compatible DBH.
+                open.clear();
+                open.extend(groups.iter().filter(|grp| {
+                    let li = grp.li;
+                    let near_prior = prior.is_none_or(|p| {
+                        let r = p.radius_m + li[0].hypot(li[1]) + m.inlier_m;
+                        (gk.x - p.x).powi(2) + (gk.y - p.y).powi(2) <= r * r
+                    });
+                    near_prior && cx.dbh_ok(local[grp.i].dbh_m, gk.dbh_m)
+                }));
+                let Some(reach) = open.iter().map(|grp| grp.reach).reduce(f64::max) else {
                     continue;
-                }
-                let pk = [gk.x, gk.y];
-                g.tree.for_each_within(&pk, reach, |l, d2| {
-                    if l == k {
-                        return;
-                    }
-                    let dl = d2.sqrt();
-                    let gl = &g.stems[l];
-                    for (j, d, lj, checks) in &others {
-                        if (dl - d).abs() > pair_tol || !cx.dbh_ok(local[*j].dbh_m, gl.dbh_m) {
-                            continue;
-                        }
-                        let a_local = (lj[1] - li[1]).atan2(lj[0] - li[0]);
-                        let theta = (gl.y - gk.y).atan2(gl.x - gk.x) - a_local;
-                        if let Some((h, tol)) = heading {
-                            if angle_diff(theta, h) > tol {
-                                continue;
-                            }
-                        }
-                        let (s, c) = theta.sin_cos();
-                        let mid_l = [0.5 * (li[0] + lj[0]), 0.5 * (li[1] + lj[1])];
-                        let mid_g = [0.5 * (gk.x + gl.x), 0.5 * (gk.y + gl.y)];
-                        let tf = Rigid {
-                            theta,
-                            t: [
-                                mid_g[0] - (c * mid_l[0] - s * mid_l[1]),
-                                mid_g[1] - (s * mid_l[0] + c * mid_l[1]),
-                            ],
-                        };
-                        if let Some(p) = prior {
-                            let (dx, dy, lim) = (tf.t[0] - p.x, tf.t[1] - p.y, p.radius_m + m.inlier_m);
-                            if dx * dx + dy * dy > lim * lim {
-                                continue;
-                            }
-                        }
-                        let q: f32 = match (&grid, close_code) {
-                            (Some(gr), Some(close)) => {
-                                let need = checks.len().div_ceil(2).min(3);
-                                let mut hit = 0;
-                                for (n, cpt) in checks.iter().enumerate() {
-                                    if hit + (checks.len() - n) < need {
-                                        break;
-                                    }
-                                    if gr.code(tf.apply(*cpt)) <= close {
-                                        hit += 1;
-                                        if hit >= need {
-                                            break;
-                                        }
-                                    }
-                                }
-                                if hit < need {
-                                    continue;
-                                }
-                                // Quick score: every local stem looked up in the distance grid.
-                                local
-                                    .iter()
-                                    .map(|l| table[gr.code(tf.apply([l.x, l.y])) as usize])
-                                    .sum()
-                            }
-                            _ => {
-                                if checks
-                                    .iter()
-                                    .any(|&c| g.tree.count_within(&tf.apply(c), m.inlier_m) == 0)
-                                {
-                                    continue;
-                                }
-                                cx.score(&tf) as f32
-                            }
-                        };
-                        if q >= floor {
-                            out.push((q as f64, tf));
-                            // Keep memory bounded: only the best top_k can survive anyway.
-                            if out.len() >= 4 * m.top_k {
-                                keep_best(&mut out, m.top_k);
-                            }
-                        }
+                };
+                disc.clear();
+                g.tree.for_each_within(&[gk.x, gk.y], reach, |l, d2| {
+                    if l != k {
+                        let gl = &g.stems[l];
+                        disc.push((l, d2.sqrt(), (gl.y - gk.y).atan2(gl.x - gk.x)));
                     }
                 });
+                for grp in &open {
+                    let li = grp.li;
+                    for &(l, dl, dir_g) in &disc {
+                        if dl > grp.reach {
+                            continue;
+                        }
+                        let gl = &g.stems[l];
+                        let from = grp.others.partition_point(|o| o.1 < dl - pair_tol);
+                        for (j, d, lj, dir_l, checks) in &grp.others[from..] {
+                            if *d > dl + pair_tol {
+                                break;
+                            }
+                            if !cx.dbh_ok(local[*j].dbh_m, gl.dbh_m) {
+                                continue;
+                            }
+                            let theta = dir_g - dir_l;
+                            if let Some((h, tol)) = heading {
+                                if angle_diff(theta, h) > tol {
+                                    continue;
+                                }
+                            }
+                            let (s, c) = theta.sin_cos();
+                            let mid_l = [0.5 * (li[0] + lj[0]), 0.5 * (li[1] + lj[1])];
+                            let mid_g = [0.5 * (gk.x + gl.x), 0.5 * (gk.y + gl.y)];
+                            let tf = Rigid {
+                                theta,
+                                t: [
+                                    mid_g[0] - (c * mid_l[0] - s * mid_l[1]),
+                                    mid_g[1] - (s * mid_l[0] + c * mid_l[1]),
+                                ],
+                            };
+                            if let Some(p) = prior {
+                                let (dx, dy, lim) = (tf.t[0] - p.x, tf.t[1] - p.y, p.radius_m + m.inlier_m);
+                                if dx * dx + dy * dy > lim * lim {
+                                    continue;
+                                }
+                            }
+                            let q: f32 = match (&grid, close_code) {
+                                (Some(gr), Some(close)) => {
+                                    let need = checks.len().div_ceil(2).min(3);
+                                    let mut hit = 0;
+                                    for (n, cpt) in checks.iter().enumerate() {
+                                        if hit + (checks.len() - n) < need {
+                                            break;
+                                        }
+                                        if gr.code(tf.apply(*cpt)) <= close {
+                                            hit += 1;
+                                            if hit >= need {
+                                                break;
+                                            }
+                                        }
+                                    }
+                                    if hit < need {
+                                        continue;
+                                    }
+                                    // Quick score: every local stem looked up in the distance grid.
+                                    local
+                                        .iter()
+                                        .map(|l| table[gr.code(tf.apply([l.x, l.y])) as usize])
+                                        .sum()
+                                }
+                                _ => {
+                                    if checks
+                                        .iter()
+                                        .any(|&c| g.tree.count_within(&tf.apply(c), m.inlier_m) == 0)
+                                    {
+                                        continue;
+                                    }
+                                    cx.score(&tf) as f32
+                                }
+                            };
+                            if q >= floor {
+                                out.push((q as f64, tf));
+                                // Keep memory bounded: only the best top_k can survive anyway.
+                                if out.len() >= 4 * m.top_k {
+                                    keep_best(&mut out, m.top_k);
+                                }
+                            }
+                        }
+                    }
+                }
             }
             keep_best(&mut out, m.top_k);
             out
@@ -469,6 +538,8 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
     }
     // The best `top_k` by quick score get the full score.
     let mut hyps = hyps;
+    keep_best(&mut hyps, 4 * m.top_k);
+    dedup(&mut hyps);
     hyps.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.t[0].total_cmp(&b.1.t[0])));
     hyps.truncate(m.top_k);
     let mut hyps: Vec<(f64, Rigid)> = hyps.par_iter().map(|(_, tf)| (cx.score(tf), *tf)).collect();
@@ -495,16 +566,25 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
     // The rival: the best refined alignment that is elsewhere *and* explains the local map with
     // mostly other global stems (a slightly turned copy of the best shares its matches).
     let best_set: std::collections::HashSet<usize> = matched.iter().map(|p| p.global).collect();
+    let rival = |t: &Rigid| {
+        let other = cx.matches(t);
+        let shared = other.iter().filter(|(p, _)| best_set.contains(&p.global)).count();
+        distinct(t, &best) && 2 * shared < other.len().max(1)
+    };
     let second = refined
         .iter()
         .skip(1)
-        .filter(|(t, _)| distinct(t, &best))
-        .find(|(t, _)| {
-            let other = cx.matches(t);
-            let shared = other.iter().filter(|(p, _)| best_set.contains(&p.global)).count();
-            2 * shared < other.len().max(1)
+        .find(|(t, _)| rival(t))
+        .map(|x| x.1)
+        .or_else(|| {
+            // On a regular pattern the best few can all be the best's own shifted or turned
+            // copies, sharing its stems: look further down for a real rival.
+            hyps.iter()
+                .take(500)
+                .find(|(_, t)| rival(t))
+                .map(|(_, t)| cx.refine(*t).1)
         })
-        .map_or(0.0, |x| x.1);
+        .unwrap_or(0.0);
     let n = matched.len();
     let rmse = if n > 0 {
         (matched.iter().map(|p| p.distance_m.powi(2)).sum::<f64>() / n as f64).sqrt()
