@@ -154,7 +154,7 @@ pub struct ChangeArgs {
     #[arg(long, default_value_t = 0.1)]
     pub size: f64,
     /// A point before counts as removed when no point after lies within this distance (m), for
-    /// the removed wood volume; it must exceed the after cloud's spacing and noise on branches
+    /// the removed wood volume; it must exceed the after cloud's spacing and noise on branches.
     #[arg(long, default_value_t = 0.025)]
     pub gap: f64,
     #[arg(long)]
@@ -200,6 +200,9 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if !(a.size > 0.0) {
         bail!("--size must be positive");
     }
+    if !(a.gap > 0.0 && a.gap.is_finite()) {
+        bail!("--gap must be a positive distance in metres");
+    }
     let bar = ctx.progress();
     let opts = a.io.read_options()?;
     let before: Vec<[f64; 3]> = cambium::io::read(&a.before, &opts, &bar)?.points().collect();
@@ -215,9 +218,6 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
             })
             .collect(),
     };
-    if !(a.gap > 0.0 && a.gap.is_finite()) {
-        bail!("--gap must be a positive distance in metres");
-    }
     let (all, per) = branches::change(&before, &after, a.size, &blocks);
     let wood = branches::removed_wood(
         &before,
