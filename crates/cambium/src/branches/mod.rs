@@ -80,13 +80,19 @@ fn widths(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
                 .map(|i| raw[i])
                 .filter(|x| x.is_finite())
                 .collect();
-            if v.is_empty() {
-                return f64::NAN;
-            }
-            let k = v.len() / 2;
-            *v.select_nth_unstable_by(k, f64::total_cmp).1
+            upper_median(&mut v)
         })
         .collect()
+}
+
+/// The upper median of finite values (the lower of the two middle ones is not averaged in, so
+/// the answer is one of the values); NaN when empty. Reorders `v`.
+fn upper_median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let k = v.len() / 2;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
 /// A branch's diameter from the spread of its points across it: λ₂ (the larger variance across

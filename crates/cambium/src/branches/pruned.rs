@@ -10,7 +10,7 @@
 //! diameter of the nearest measured points. Wood that no scan saw is not counted: this is the
 //! volume of the wood seen, which is why the estimate runs low on occluded trees.
 
-use super::local_width;
+use super::{local_width, upper_median};
 use crate::index::KdTree;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -75,7 +75,12 @@ impl RemovedWood {
 /// ignored; with nothing after, everything before is removed.
 pub fn removed_wood(before: &[[f64; 3]], after: &[[f64; 3]], p: &WoodVolume) -> RemovedWood {
     let finite = |q: &[f64; 3]| q.iter().all(|v| v.is_finite());
-    let after: Vec<[f64; 3]> = after.iter().copied().filter(finite).collect();
+    // Copy the cloud after only when it has points to leave out (it may hold millions).
+    let after: std::borrow::Cow<[[f64; 3]]> = if after.iter().all(finite) {
+        after.into()
+    } else {
+        after.iter().copied().filter(finite).collect::<Vec<_>>().into()
+    };
     let after_tree = KdTree::build(&after);
     let removed: Vec<u32> = (0..before.len())
         .into_par_iter()
@@ -89,26 +94,26 @@ pub fn removed_wood(before: &[[f64; 3]], after: &[[f64; 3]], p: &WoodVolume) -> 
     let mut d = local_width(&q, p.width_radius_m);
     let tree = KdTree::build(&q);
     // Unmeasured points borrow the median diameter of the nearest measured ones.
-    let measured: Vec<usize> = (0..q.len()).filter(|&i| d[i].is_finite()).collect();
-    let measured_pts: Vec<[f64; 3]> = measured.iter().map(|&i| q[i]).collect();
-    let measured_tree = KdTree::build(&measured_pts);
-    let fill: Vec<(usize, f64)> = (0..q.len())
-        .into_par_iter()
-        .filter(|&i| !d[i].is_finite())
-        .map(|i| {
-            let mut near: Vec<f64> = measured_tree
-                .knn(&q[i], p.fill_neighbours.max(1))
-                .into_iter()
-                .filter(|&(_, dist)| dist <= p.fill_radius_m)
-                .map(|(k, _)| d[measured[k]])
-                .collect();
-            if near.is_empty() {
-                return (i, f64::NAN);
-            }
-            let k = near.len() / 2;
-            (i, *near.select_nth_unstable_by(k, f64::total_cmp).1)
-        })
-        .collect();
+    let unmeasured: Vec<usize> = (0..q.len()).filter(|&i| !d[i].is_finite()).collect();
+    let fill: Vec<(usize, f64)> = if unmeasured.is_empty() {
+        Vec::new()
+    } else {
+        let measured: Vec<usize> = (0..q.len()).filter(|&i| d[i].is_finite()).collect();
+        let measured_pts: Vec<[f64; 3]> = measured.iter().map(|&i| q[i]).collect();
+        let measured_tree = KdTree::build(&measured_pts);
+        unmeasured
+            .par_iter()
+            .map(|&i| {
+                let mut near: Vec<f64> = measured_tree
+                    .knn(&q[i], p.fill_neighbours.max(1))
+                    .into_iter()
+                    .filter(|&(_, dist)| dist <= p.fill_radius_m)
+                    .map(|(k, _)| d[measured[k]])
+                    .collect();
+                (i, upper_median(&mut near))
+            })
+            .collect()
+    };
     let filled_points = fill.iter().filter(|(_, v)| v.is_finite()).count();
     for (i, v) in fill {
         d[i] = v;
