@@ -59,30 +59,35 @@ pub fn local_width(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
 fn widths(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
     use rayon::prelude::*;
     let tree = KdTree::build(points);
-    let raw: Vec<f64> = points
-        .par_iter()
-        .map(|p| {
-            let nn = tree.within(p, radius_m);
-            if nn.len() < 5 {
-                return f64::NAN;
-            }
-            let c = crate::linalg::scatter(points, &nn);
-            let w = crate::linalg::eigenvalues3(&c);
-            diameter_from_spread(w[1], w[2])
-        })
-        .collect();
-    points
-        .par_iter()
-        .map(|p| {
-            let mut v: Vec<f64> = tree
-                .within(p, 2.0 * radius_m)
-                .into_iter()
-                .map(|i| raw[i])
-                .filter(|x| x.is_finite())
-                .collect();
-            upper_median(&mut v)
-        })
-        .collect()
+    // Queries in the tree's order: neighbouring queries read the same leaves (in the input's
+    // order they missed the cache, and this took twice as long).
+    let order: Vec<usize> = tree.points_in_tree_order().map(|(i, _)| i).collect();
+    let in_order = |f: &(dyn Fn(&[f64; 3]) -> f64 + Sync)| -> Vec<f64> {
+        let values: Vec<f64> = order.par_iter().map(|&i| f(&points[i])).collect();
+        let mut out = vec![f64::NAN; points.len()];
+        for (&i, v) in order.iter().zip(values) {
+            out[i] = v;
+        }
+        out
+    };
+    let raw = in_order(&|p| {
+        let nn = tree.within(p, radius_m);
+        if nn.len() < 5 {
+            return f64::NAN;
+        }
+        let c = crate::linalg::scatter(points, &nn);
+        let w = crate::linalg::eigenvalues3(&c);
+        diameter_from_spread(w[1], w[2])
+    });
+    in_order(&|p| {
+        let mut v: Vec<f64> = tree
+            .within(p, 2.0 * radius_m)
+            .into_iter()
+            .map(|i| raw[i])
+            .filter(|x| x.is_finite())
+            .collect();
+        upper_median(&mut v)
+    })
 }
 
 /// The upper median of finite values (the lower of the two middle ones is not averaged in, so

@@ -11,8 +11,6 @@
 //! Unlike an incremental tree, this one has no trouble with many identical or collinear points
 //! (LiDAR has both): a split of equal values just makes an unbalanced but correct node.
 
-use rayon::prelude::*;
-
 /// Points a leaf holds at most.
 pub const LEAF: usize = 24;
 
@@ -53,12 +51,23 @@ fn box_d2<const D: usize>(lo: &[f64; D], hi: &[f64; D], q: &[f64; D]) -> (f64, f
     for k in 0..D {
         let a = lo[k] - q[k];
         let b = q[k] - hi[k];
-        let n = a.max(b).max(0.0);
+        let n = max(max(a, b), 0.0);
         near += n * n;
-        let f = a.abs().max(b.abs());
+        let f = max(a.abs(), b.abs());
         far += f * f;
     }
     (near, far)
+}
+
+/// The larger of two finite values (one instruction, where `f64::max` must also handle NaN;
+/// the tree holds no NaN).
+#[inline(always)]
+fn max(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
 }
 
 /// Squared distances between the nearest and the farthest points of two boxes.
@@ -73,6 +82,16 @@ fn box_box_d2<const D: usize>(alo: &[f64; D], ahi: &[f64; D], blo: &[f64; D], bh
         far += f * f;
     }
     (near, far)
+}
+
+/// The longest side of a box.
+#[inline]
+fn extent<const D: usize>(lo: &[f64; D], hi: &[f64; D]) -> f64 {
+    let mut e = 0.0;
+    for k in 0..D {
+        e = max(e, hi[k] - lo[k]);
+    }
+    e
 }
 
 #[inline]
@@ -198,76 +217,118 @@ impl<const D: usize> KdTree<D> {
     /// For every indexed point, how many indexed points (itself included) lie within `r`.
     /// Indexed by the points' original indices; non-indexed points get 0. Runs in parallel.
     ///
-    /// The points of one leaf are counted together (a dual-tree count, after Gray & Moore
-    /// 2001): one walk of the tree from the leaf's box settles every node wholly within `r` of
-    /// all its points, or wholly beyond; each point then tests only the leaves left straddling
-    /// — in dense clouds the walk from the root was most of the time.
+    /// A dual-tree count (after Gray & Moore 2001): the query tree is walked down together with
+    /// a list of candidate nodes, and a candidate wholly within `r` of every point of a query
+    /// node is counted once for all of them, one wholly beyond is dropped, for the whole
+    /// subtree. At a query group (a node of few points), the points of the candidate leaves still straddling are sorted
+    /// one by one against the group's box, and each query point tests only those left
+    /// undecided (10 M orchard points at r = 0.2 m: 11.1 s where walking the tree from each
+    /// leaf took 20.8 s).
     pub fn count_within_each(&self, r: f64, n_original: usize) -> Vec<u32> {
         let mut out = vec![0u32; n_original];
         if self.nodes.is_empty() || r.is_nan() || r < 0.0 {
             return out;
         }
-        let r2 = r * r;
-        let leaves: Vec<u32> = (0..self.nodes.len() as u32)
-            .filter(|&i| self.nodes[i as usize].left == 0)
-            .collect();
-        let per_leaf: Vec<Vec<u32>> = leaves
-            .par_iter()
-            .with_min_len(16)
-            .map_init(Vec::new, |partial, &li| self.count_leaf(li, r2, partial))
-            .collect();
-        for (&li, counts) in leaves.iter().zip(&per_leaf) {
-            let n = &self.nodes[li as usize];
-            for (j, &c) in (n.start as usize..n.end as usize).zip(counts) {
-                out[self.ids[j] as usize] = c;
-            }
+        let mut in_tree_order = vec![0u32; self.pts.len()];
+        let mut shell = Shell::default();
+        // The points once more, one coordinate per array, so that sorting a leaf's points
+        // against a box vectorises.
+        let axes: [Vec<f64>; D] = std::array::from_fn(|k| self.pts.iter().map(|p| p[k]).collect());
+        self.count_node(&axes, 0, vec![0], 0, r * r, &mut in_tree_order, 0, &mut shell);
+        for (&i, &c) in self.ids.iter().zip(&in_tree_order) {
+            out[i as usize] = c;
         }
         out
     }
 
-    fn count_leaf(&self, leaf: u32, r2: f64, partial: &mut Vec<([f64; D], [f64; D], u32, u32)>) -> Vec<u32> {
-        let ql = &self.nodes[leaf as usize];
-        partial.clear();
-        let mut full = 0u32;
-        let mut stack = [0u32; 64];
-        let mut top = 1usize;
-        while top > 0 {
-            top -= 1;
-            let n = &self.nodes[stack[top] as usize];
-            let (near, far) = box_box_d2(&ql.lo, &ql.hi, &n.lo, &n.hi);
+    /// Counts for the points of query node `qi`, whose points all have `full_above` neighbours
+    /// settled by its ancestors and the rest among `candidates`. `out` covers the node's points.
+    #[allow(clippy::too_many_arguments)]
+    fn count_node(
+        &self,
+        axes: &[Vec<f64>; D],
+        qi: u32,
+        candidates: Vec<u32>,
+        full_above: u32,
+        r2: f64,
+        out: &mut [u32],
+        depth: u32,
+        shell: &mut Shell<D>,
+    ) {
+        // Above this depth the two halves of a query node are counted in parallel.
+        const PARALLEL_DEPTH: u32 = 10;
+        // Query nodes of at most this many points share one shell: a larger group shares the
+        // sorting of the straddling leaves among more points but thickens the shell (measured
+        // on 10 M orchard points, r = 0.2 m: 24 → 11.4 s, 48 → 11.1 s, 96 → 12.4 s).
+        const QUERY_GROUP: u32 = 2 * LEAF as u32;
+        let q = &self.nodes[qi as usize];
+        let is_leaf = q.left == 0 || q.end - q.start <= QUERY_GROUP;
+        let q_extent = extent(&q.lo, &q.hi);
+        let mut full = full_above;
+        let mut keep = Vec::with_capacity(candidates.len() * 2);
+        let mut work = candidates;
+        while let Some(ci) = work.pop() {
+            let c = &self.nodes[ci as usize];
+            let (near, far) = box_box_d2(&q.lo, &q.hi, &c.lo, &c.hi);
             if near > r2 {
                 continue;
             }
             if far <= r2 {
-                full += n.end - n.start;
-            } else if n.left == 0 {
-                partial.push((n.lo, n.hi, n.start, n.end));
+                full += c.end - c.start;
+            } else if c.left != 0 && (is_leaf || extent(&c.lo, &c.hi) > q_extent) {
+                work.push(c.left);
+                work.push(c.right);
             } else {
-                stack[top] = n.right;
-                stack[top + 1] = n.left;
-                top += 2;
+                keep.push(ci);
             }
         }
-        self.pts[ql.start as usize..ql.end as usize]
-            .iter()
-            .map(|q| {
-                let mut c = full;
-                for (lo, hi, start, end) in partial.iter() {
-                    let (near, far) = box_d2(lo, hi, q);
-                    if near > r2 {
-                        continue;
-                    }
-                    if far <= r2 {
-                        c += end - start;
-                    } else {
-                        for p in &self.pts[*start as usize..*end as usize] {
-                            c += (d2(p, q) <= r2) as u32;
-                        }
-                    }
-                }
-                c
-            })
-            .collect()
+        if is_leaf {
+            shell.clear();
+            for &ci in &keep {
+                let c = &self.nodes[ci as usize];
+                full += shell.sort_leaf(axes, c.start as usize..c.end as usize, &q.lo, &q.hi, r2);
+            }
+            let pts = &self.pts[q.start as usize..q.end as usize];
+            for (o, p) in out.iter_mut().zip(pts) {
+                *o = full + shell.count_within(p, r2);
+            }
+            return;
+        }
+        let (left, right) = (q.left, q.right);
+        let split = (self.nodes[left as usize].end - q.start) as usize;
+        let (out_left, out_right) = out.split_at_mut(split);
+        if depth < PARALLEL_DEPTH {
+            let keep_right = keep.clone();
+            rayon::join(
+                || {
+                    self.count_node(
+                        axes,
+                        left,
+                        keep,
+                        full,
+                        r2,
+                        out_left,
+                        depth + 1,
+                        &mut Shell::default(),
+                    )
+                },
+                || {
+                    self.count_node(
+                        axes,
+                        right,
+                        keep_right,
+                        full,
+                        r2,
+                        out_right,
+                        depth + 1,
+                        &mut Shell::default(),
+                    )
+                },
+            );
+        } else {
+            self.count_node(axes, left, keep.clone(), full, r2, out_left, depth + 1, shell);
+            self.count_node(axes, right, keep, full, r2, out_right, depth + 1, shell);
+        }
     }
 
     /// The nearest point to `q`: `(index, distance)`.
@@ -329,6 +390,146 @@ impl KdTree<2> {
         let pts: Vec<[f64; 2]> = (0..cloud.len()).map(|i| [cloud.x[i], cloud.y[i]]).collect();
         KdTree::build(&pts)
     }
+}
+
+/// Points still to be tested against each point of a query group, one coordinate per array so
+/// that the test vectorises.
+struct Shell<const D: usize> {
+    axes: [Vec<f64>; D],
+    len: usize,
+}
+
+impl<const D: usize> Default for Shell<D> {
+    fn default() -> Self {
+        Shell {
+            axes: std::array::from_fn(|_| Vec::new()),
+            len: 0,
+        }
+    }
+}
+
+impl<const D: usize> Shell<D> {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// Sorts the points of a leaf against the query box `lo..hi`: those within `r` of all of it
+    /// are counted, those within `r` of part of it kept. Branch-free: which way a point goes is
+    /// as good as random, and mispredicted branches were most of the cost.
+    #[inline]
+    fn sort_leaf(
+        &mut self,
+        from: &[Vec<f64>; D],
+        range: std::ops::Range<usize>,
+        lo: &[f64; D],
+        hi: &[f64; D],
+        r2: f64,
+    ) -> u32 {
+        const CHUNK: usize = 32;
+        let need = self.len + range.len();
+        if self.axes[0].len() < need {
+            for axis in &mut self.axes {
+                axis.resize(need.next_power_of_two(), 0.0);
+            }
+        }
+        let mut full = 0u32;
+        let mut len = self.len;
+        let axes = self.axes.each_mut().map(|v| v.as_mut_slice());
+        let mut start = range.start;
+        while start < range.end {
+            let m = CHUNK.min(range.end - start);
+            let mut near = [0.0f64; CHUNK];
+            let mut far = [0.0f64; CHUNK];
+            for k in 0..D {
+                let a = &from[k][start..start + m];
+                for ((v, n), f) in a.iter().zip(&mut near).zip(&mut far) {
+                    let below = lo[k] - v;
+                    let above = v - hi[k];
+                    let out = max(max(below, above), 0.0);
+                    *n += out * out;
+                    let reach = max(below.abs(), above.abs());
+                    *f += reach * reach;
+                }
+            }
+            for i in 0..m {
+                for k in 0..D {
+                    axes[k][len] = from[k][start + i];
+                }
+                full += (far[i] <= r2) as u32;
+                len += (near[i] <= r2 && far[i] > r2) as usize;
+            }
+            start += m;
+        }
+        self.len = len;
+        full
+    }
+
+    /// How many of the kept points lie within `sqrt(r2)` of `q` (inclusive).
+    fn count_within(&self, q: &[f64; D], r2: f64) -> u32 {
+        let n = self.len;
+        match self.axes.as_slice() {
+            [xs, ys] => count2(&xs[..n], &ys[..n], q[0], q[1], r2),
+            [xs, ys, zs] => count3(&xs[..n], &ys[..n], &zs[..n], q[0], q[1], q[2], r2),
+            axes => (0..n)
+                .filter(|&i| {
+                    let dd: f64 = axes.iter().zip(q).map(|(a, c)| (a[i] - c) * (a[i] - c)).sum();
+                    dd <= r2
+                })
+                .count() as u32,
+        }
+    }
+}
+
+fn count2(xs: &[f64], ys: &[f64], qx: f64, qy: f64, r2: f64) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { count2_avx2(xs, ys, qx, qy, r2) };
+    }
+    count2_plain(xs, ys, qx, qy, r2)
+}
+
+fn count3(xs: &[f64], ys: &[f64], zs: &[f64], qx: f64, qy: f64, qz: f64, r2: f64) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { count3_avx2(xs, ys, zs, qx, qy, qz, r2) };
+    }
+    count3_plain(xs, ys, zs, qx, qy, qz, r2)
+}
+
+// The same loops compiled for AVX2 (4 lanes of f64 where the default target has 2), chosen at
+// run time so that the binary still runs on any x86-64.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn count2_avx2(xs: &[f64], ys: &[f64], qx: f64, qy: f64, r2: f64) -> u32 {
+    count2_plain(xs, ys, qx, qy, r2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn count3_avx2(xs: &[f64], ys: &[f64], zs: &[f64], qx: f64, qy: f64, qz: f64, r2: f64) -> u32 {
+    count3_plain(xs, ys, zs, qx, qy, qz, r2)
+}
+
+#[inline(always)]
+fn count2_plain(xs: &[f64], ys: &[f64], qx: f64, qy: f64, r2: f64) -> u32 {
+    let mut c = 0u64;
+    for (&x, &y) in xs.iter().zip(ys) {
+        let (dx, dy) = (x - qx, y - qy);
+        c += (dx * dx + dy * dy <= r2) as u64;
+    }
+    c as u32
+}
+
+#[inline(always)]
+fn count3_plain(xs: &[f64], ys: &[f64], zs: &[f64], qx: f64, qy: f64, qz: f64, r2: f64) -> u32 {
+    let mut c = 0u64;
+    for ((&x, &y), &z) in xs.iter().zip(ys).zip(zs) {
+        let (dx, dy, dz) = (x - qx, y - qy, z - qz);
+        c += (dx * dx + dy * dy + dz * dz <= r2) as u64;
+    }
+    c as u32
 }
 
 /// The k best candidates so far (a small sorted buffer: k is small in practice).
@@ -499,6 +700,47 @@ mod tests {
         assert_eq!(w, vec![0, 2]);
         let counts = t.count_within_each(1.0, 3);
         assert_eq!(counts, vec![2, 0, 2]);
+    }
+
+    #[test]
+    fn counts_around_every_point_are_exact() {
+        // A dense clump inside a sparse cloud (the walk goes deep and in parallel), a stack of
+        // identical points (one oversized leaf) and a lattice whose neighbours lie exactly at r.
+        let mut pts = random(20_000, 3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..20_000 {
+            pts.push([
+                5.0 + rng.random::<f64>() * 0.3,
+                5.0 + rng.random::<f64>() * 0.3,
+                1.0 + rng.random::<f64>() * 0.01,
+            ]);
+        }
+        pts.extend(std::iter::repeat_n([2.0, 2.0, 2.0], 100));
+        for i in 0..1000 {
+            pts.push([
+                0.25 * (i % 10) as f64,
+                8.0 + 0.25 * (i / 10 % 10) as f64,
+                0.25 * (i / 100) as f64,
+            ]);
+        }
+        let t = KdTree::build(&pts);
+        for r in [0.0, 0.05, 0.25, 0.7] {
+            let counts = t.count_within_each(r, pts.len());
+            for i in (0..pts.len()).step_by(7) {
+                assert_eq!(
+                    counts[i] as usize,
+                    brute_within(&pts, &pts[i], r).len(),
+                    "point {i}, r {r}"
+                );
+            }
+        }
+        let flat: Vec<[f64; 2]> = pts.iter().map(|p| [p[0], p[1]]).collect();
+        let t = KdTree::build(&flat);
+        let counts = t.count_within_each(0.25, flat.len());
+        for i in (0..flat.len()).step_by(11) {
+            let want = flat.iter().filter(|p| d2(p, &flat[i]) <= 0.0625).count();
+            assert_eq!(counts[i] as usize, want, "2-D point {i}");
+        }
     }
 
     #[test]
