@@ -110,3 +110,42 @@ fn every_subcommand_has_help() {
         assert!(out.contains("Usage"), "{sub}: {out}");
     }
 }
+
+#[test]
+fn ground_by_smrf_finds_the_providers_ground() {
+    let Some(p) = shared_file("chablais3/las_chablais3.laz") else {
+        return;
+    };
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("g.laz");
+    let smrf = |cell: &str| {
+        let args = [
+            "ground",
+            p.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--ground",
+            "smrf",
+            "--smrf-cell",
+            cell,
+            "-q",
+        ];
+        cambium(&args)
+    };
+    // Sparse ground (1.2 points/m² under the canopy): 2 m cells, most of which hold one.
+    let (code, _, err) = smrf("2");
+    assert_eq!(code, 0, "{err}");
+    let before = cambium::io::read_path(&p).unwrap().classification.unwrap();
+    let after = cambium::io::read_path(&out).unwrap().classification.unwrap();
+    let ground: Vec<usize> = (0..before.len()).filter(|&i| before[i] == 2).collect();
+    let kept = ground.iter().filter(|&&i| after[i] == 2).count();
+    // Measured: 98.2 % of the provider's 8047 ground points (85.7 % with 1 m cells; CSF 99.5 %).
+    assert!(
+        kept as f64 > 0.97 * ground.len() as f64,
+        "{kept} of {}",
+        ground.len()
+    );
+    let (code, _, err) = smrf("0");
+    assert_ne!(code, 0);
+    assert!(err.contains("cell") && !err.contains("panicked"), "{err}");
+}

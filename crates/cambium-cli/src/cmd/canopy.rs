@@ -1,7 +1,7 @@
 //! `cambium chm`, `cambium treetops` and `cambium crowns`: canopy height, tree tops and crowns
 //! from above.
 
-use super::ground::CsfArgs;
+use super::ground::TerrainArgs;
 use super::{Ctx, InputArgs};
 use anyhow::{bail, Context};
 use cambium::canopy::{self, CanopyPoints, ChmMethod, CrownMethod, Smooth, Top, Treetops, Window};
@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 fn heights(
     cloud: &mut cambium::PointCloud,
     normalized: bool,
-    csf: &CsfArgs,
+    terrain: &TerrainArgs,
 ) -> anyhow::Result<(Vec<f64>, Option<Tin>)> {
     if normalized {
         return Ok((cloud.z.clone(), None));
     }
-    let tin = super::ground::terrain_of(cloud, csf, true)?;
+    let tin = super::ground::terrain_of(cloud, terrain, true)?;
     Ok((cambium::terrain::normalize(cloud, &tin), Some(tin)))
 }
 
@@ -29,7 +29,7 @@ pub struct CloudIn {
     #[arg(long)]
     pub normalized: bool,
     #[command(flatten)]
-    pub csf: CsfArgs,
+    pub terrain: TerrainArgs,
     #[command(flatten)]
     pub io: InputArgs,
 }
@@ -129,7 +129,7 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
     let h = if a.dsm {
         cloud.z.clone()
     } else {
-        heights(&mut cloud, a.cloud.normalized, &a.cloud.csf)?.0
+        heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?.0
     };
     let pts = CanopyPoints::of_cloud(&cloud, &h);
     let mut r =
@@ -216,7 +216,7 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
     }
     cambium::io::check_writable(&a.output)?;
     let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-    let (h, tin) = heights(&mut cloud, a.cloud.normalized, &a.cloud.csf)?;
+    let (h, tin) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
     let tops = find_tops(&cloud, &h, tin.is_some(), lmf, &a)?;
     let rows: Vec<TopRow> = tops
         .iter()
@@ -332,7 +332,7 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         cambium::io::check_writable(w)?;
     }
     let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-    let (h, _) = heights(&mut cloud, a.cloud.normalized, &a.cloud.csf)?;
+    let (h, _) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
     let pts = CanopyPoints::of_cloud(&cloud, &h);
     let chm = match canopy::rasterize_canopy(&pts, a.res, &ChmMethod::p2r()) {
         Ok(r) => r,

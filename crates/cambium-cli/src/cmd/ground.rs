@@ -2,36 +2,67 @@
 
 use super::{Ctx, InputArgs};
 use anyhow::Context;
-use cambium::terrain::{self, Csf, Ground, Tin};
+use cambium::terrain::{self, Csf, Ground, Smrf, Tin};
 use std::path::PathBuf;
 
-/// Cloth Simulation Filter settings (Zhang et al. 2016); defaults are lidR's csf().
+/// How ground is found: the Cloth Simulation Filter (Zhang et al. 2016; defaults are lidR's
+/// csf()) or the Simple Morphological Filter (Pingel et al. 2013; defaults are the paper's and
+/// PDAL's), for steep or sparse terrain.
 #[derive(clap::Args, Debug, Clone)]
-pub struct CsfArgs {
-    /// Cloth resolution (m): the spacing of the cloth's particles.
+pub struct TerrainArgs {
+    /// Ground filter: csf (cloth) or smrf (morphological, for steep or sparse terrain).
+    #[arg(long, default_value = "csf", value_parser = ["csf", "smrf"])]
+    pub ground: String,
+    /// CSF: cloth resolution (m), the spacing of the cloth's particles.
     #[arg(long, default_value_t = 0.5)]
     pub cloth_resolution: f64,
-    /// 1 for steep slopes, 2 for relief, 3 for flat terrain.
+    /// CSF: 1 for steep slopes, 2 for relief, 3 for flat terrain.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3))]
     pub rigidness: u32,
+    /// CSF: time step of the cloth simulation.
     #[arg(long, default_value_t = 0.65)]
     pub time_step: f64,
-    /// Points within this distance of the cloth are ground (m).
+    /// CSF: points within this distance of the cloth are ground (m).
     #[arg(long, default_value_t = 0.5)]
     pub class_threshold: f64,
+    /// CSF: iterations of the cloth simulation.
     #[arg(long, default_value_t = 500)]
     pub iterations: usize,
-    /// Post-process steep slopes (let loose cloth snap to nearby ground).
+    /// CSF: post-process steep slopes (let loose cloth snap to nearby ground).
     #[arg(long)]
     pub slope_smooth: bool,
-    /// Collide the cloth with the lowest point of each cell instead of the nearest one (better
-    /// for dense TLS/MLS clouds; `nearest` is the paper's choice).
+    /// CSF: collide the cloth with the lowest point of each cell instead of the nearest one
+    /// (better for dense TLS/MLS clouds; `nearest` is the paper's choice).
     #[arg(long, default_value = "nearest", value_parser = ["nearest", "lowest"])]
     pub collision: String,
+    /// SMRF: cell of the minimum surface (m).
+    #[arg(long, default_value_t = 1.0)]
+    pub smrf_cell: f64,
+    /// SMRF: steepest terrain slope (m per m); raise it on steep ground.
+    #[arg(long, default_value_t = 0.15)]
+    pub smrf_slope: f64,
+    /// SMRF: radius of the largest opening (m), about half the widest object.
+    #[arg(long, default_value_t = 18.0)]
+    pub smrf_window: f64,
+    /// SMRF: points within this height of the terrain are ground (m) ...
+    #[arg(long, default_value_t = 0.5)]
+    pub smrf_threshold: f64,
+    /// SMRF: ... plus this many times the terrain's gradient.
+    #[arg(long, default_value_t = 1.25)]
+    pub smrf_scalar: f64,
 }
 
-impl CsfArgs {
+impl TerrainArgs {
     pub fn strategy(&self) -> anyhow::Result<Ground> {
+        if self.ground == "smrf" {
+            return Ok(Ground::Smrf(Smrf {
+                cell_m: self.smrf_cell,
+                slope: self.smrf_slope,
+                window_m: self.smrf_window,
+                threshold_m: self.smrf_threshold,
+                scalar: self.smrf_scalar,
+            }));
+        }
         if !(self.cloth_resolution > 0.01 && self.cloth_resolution <= 100.0) {
             anyhow::bail!(
                 "--cloth-resolution: expected 0.01 to 100 m, got {}",
@@ -57,10 +88,12 @@ impl CsfArgs {
     }
 }
 
-/// Classify ground points (class 2; others become 1) with the Cloth Simulation Filter.
+/// Classify ground points (class 2; others become 1) with the Cloth Simulation Filter, or the
+/// Simple Morphological Filter with `--ground smrf`.
 ///
 /// Assumes the cloud has ground below its vegetation; very sparse or very steep terrain may
-/// need a larger cloth resolution or rigidness 1 with --slope-smooth.
+/// need a larger cloth resolution or rigidness 1 with --slope-smooth, or SMRF with a
+/// --smrf-slope above the terrain's.
 #[derive(clap::Args, Debug)]
 pub struct GroundArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
@@ -69,13 +102,13 @@ pub struct GroundArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     #[command(flatten)]
-    pub csf: CsfArgs,
+    pub terrain: TerrainArgs,
     #[command(flatten)]
     pub io: InputArgs,
 }
 
 pub fn run_ground(a: GroundArgs, ctx: &Ctx) -> anyhow::Result<()> {
-    let how = a.csf.strategy()?;
+    let how = a.terrain.strategy()?;
     cambium::io::check_writable(&a.output)?;
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
@@ -93,11 +126,15 @@ pub fn run_ground(a: GroundArgs, ctx: &Ctx) -> anyhow::Result<()> {
 }
 
 /// Reads a cloud and returns it with its terrain: existing ground classes are used with
-/// --use-classes, else CSF classifies.
-pub fn terrain_of(cloud: &mut cambium::PointCloud, csf: &CsfArgs, use_classes: bool) -> anyhow::Result<Tin> {
+/// --use-classes, else the chosen ground filter classifies.
+pub fn terrain_of(
+    cloud: &mut cambium::PointCloud,
+    how: &TerrainArgs,
+    use_classes: bool,
+) -> anyhow::Result<Tin> {
     let has_ground = cloud.classification.as_ref().is_some_and(|c| c.contains(&2));
     if !(use_classes && has_ground) {
-        terrain::classify_ground(cloud, &csf.strategy()?)?;
+        terrain::classify_ground(cloud, &how.strategy()?)?;
     }
     Tin::from_ground(cloud).context("building the terrain model")
 }
@@ -118,7 +155,7 @@ pub struct DtmArgs {
     #[arg(long)]
     pub use_classes: bool,
     #[command(flatten)]
-    pub csf: CsfArgs,
+    pub terrain: TerrainArgs,
     #[command(flatten)]
     pub io: InputArgs,
 }
@@ -130,7 +167,7 @@ pub fn run_dtm(a: DtmArgs, ctx: &Ctx) -> anyhow::Result<()> {
     cambium::io::check_writable(&a.output)?;
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
-    let tin = terrain_of(&mut cloud, &a.csf, a.use_classes)?;
+    let tin = terrain_of(&mut cloud, &a.terrain, a.use_classes)?;
     let b = cloud.bounds();
     let cells = ((b.max[0] - b.min[0]) / a.res + 1.0) * ((b.max[1] - b.min[1]) / a.res + 1.0);
     if cells > 5e8 {
@@ -157,7 +194,7 @@ pub struct NormalizeArgs {
     #[arg(long)]
     pub use_classes: bool,
     #[command(flatten)]
-    pub csf: CsfArgs,
+    pub terrain: TerrainArgs,
     #[command(flatten)]
     pub io: InputArgs,
 }
@@ -166,7 +203,7 @@ pub fn run_normalize(a: NormalizeArgs, ctx: &Ctx) -> anyhow::Result<()> {
     cambium::io::check_writable(&a.output)?;
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
-    let tin = terrain_of(&mut cloud, &a.csf, a.use_classes)?;
+    let tin = terrain_of(&mut cloud, &a.terrain, a.use_classes)?;
     let h = terrain::normalize(&cloud, &tin);
     let z = std::mem::replace(&mut cloud.z, h);
     cloud.set_extra(cambium::ExtraColumn::new("z_m", cambium::ScalarType::F64, z));

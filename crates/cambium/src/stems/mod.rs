@@ -245,7 +245,7 @@ pub enum StemError {
     #[error("{0}")]
     Terrain(#[from] terrain::dtm::TerrainError),
     #[error("{0}")]
-    Ground(#[from] terrain::csf::CsfError),
+    Ground(#[from] terrain::GroundError),
 }
 
 /// What the inventory found, with the per-point labels for `--write-cloud`.

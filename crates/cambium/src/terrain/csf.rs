@@ -12,6 +12,7 @@
 //! particle and `(1 - 0.4^n) / 2` each for two, and the optional slope post-processing lets the
 //! still-movable parts of the cloth that lie within 0.3 m of their collision heights snap to them.
 
+use super::GroundError;
 use crate::cloud::PointCloud;
 use rayon::prelude::*;
 
@@ -83,21 +84,8 @@ const SLOPE_SNAP: f64 = 0.3;
 /// The cloth may hold at most this many particles (about 1.6 GB of state).
 pub const MAX_PARTICLES: usize = 50_000_000;
 
-/// Why the cloth cannot be laid.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum CsfError {
-    #[error("the cloud spans {width:.0} m × {height:.0} m: a {res} m cloth would need {particles} particles (at most {max}); use a coarser --cloth-resolution or crop the cloud")]
-    TooLarge {
-        width: f64,
-        height: f64,
-        res: f64,
-        particles: u128,
-        max: usize,
-    },
-}
-
 /// Per-point ground mask by CSF. Points with non-finite coordinates are not ground.
-pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
+pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError> {
     let n = cloud.len();
     if n == 0 {
         return Ok(Vec::new());
@@ -123,12 +111,13 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, CsfError> {
     let oy = y0 - 2.0 * res;
     let particles = (((x1 - x0) / res).floor() as u128 + 5) * (((y1 - y0) / res).floor() as u128 + 5);
     if particles > MAX_PARTICLES as u128 {
-        return Err(CsfError::TooLarge {
+        return Err(GroundError::TooLarge {
             width: x1 - x0,
             height: y1 - y0,
             res,
-            particles,
+            cells: particles,
             max: MAX_PARTICLES,
+            option: "--cloth-resolution",
         });
     }
     let nx = ((x1 - x0) / res).floor() as usize + 4;
@@ -414,7 +403,7 @@ mod tests {
         let far = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e7, 1e7, 0.0]]);
         assert!(matches!(
             csf_ground(&far, &Csf::default()),
-            Err(CsfError::TooLarge { .. })
+            Err(GroundError::TooLarge { .. })
         ));
         let nan = PointCloud::from_xyz(&[[f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0]]);
         assert_eq!(csf_ground(&nan, &Csf::default()).unwrap(), vec![false, true]);

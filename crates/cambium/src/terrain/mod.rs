@@ -1,16 +1,18 @@
 //! Terrain: which points are ground, the terrain model, and heights above it.
 //!
-//! `classify_ground(&cloud, &Ground::Csf(Csf::default()))` sets class 2 on ground points (and 1
-//! on the rest); `Tin::from_ground(&cloud)` triangulates them; `normalize(&cloud, &tin)` gives
+//! `classify_ground(&cloud, &Ground::Csf(Csf::default()))` (or `Ground::Smrf(Smrf::default())`)
+//! sets class 2 on ground points (and 1 on the rest); `Tin::from_ground(&cloud)` triangulates them; `normalize(&cloud, &tin)` gives
 //! heights above ground; `dtm(&tin, res)` rasterises the terrain.
 
 pub mod attributes;
 pub mod csf;
 pub mod dtm;
+pub mod smrf;
 
 pub use attributes::{terrain_at, TerrainAt};
 pub use csf::{Collision, Csf};
 pub use dtm::{dtm_raster, normalize, Tin};
+pub use smrf::Smrf;
 
 use crate::cloud::{class, PointCloud};
 
@@ -18,7 +20,27 @@ use crate::cloud::{class, PointCloud};
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "method", rename_all = "snake_case")]
 pub enum Ground {
+    /// Cloth Simulation Filter: the default, for forest plots of any platform.
     Csf(Csf),
+    /// Simple Morphological Filter: for steep or sparse (ALS) terrain.
+    Smrf(Smrf),
+}
+
+/// Why ground cannot be classified.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GroundError {
+    #[error("the cloud spans {width:.0} m × {height:.0} m: a {res} m grid would need {cells} cells (at most {max}); use a coarser {option} or crop the cloud")]
+    TooLarge {
+        width: f64,
+        height: f64,
+        res: f64,
+        cells: u128,
+        max: usize,
+        /// The option that sets the grid's resolution.
+        option: &'static str,
+    },
+    #[error("{0}")]
+    Parameter(String),
 }
 
 impl Default for Ground {
@@ -28,15 +50,16 @@ impl Default for Ground {
 }
 
 /// Per-point ground mask.
-pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Result<Vec<bool>, csf::CsfError> {
+pub fn ground_mask(cloud: &PointCloud, how: &Ground) -> Result<Vec<bool>, GroundError> {
     match how {
         Ground::Csf(p) => csf::csf_ground(cloud, p),
+        Ground::Smrf(p) => smrf::smrf_ground(cloud, p),
     }
 }
 
 /// Sets the classification: 2 for ground, 1 (unclassified) for the rest. Returns the number
 /// of ground points.
-pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> Result<usize, csf::CsfError> {
+pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> Result<usize, GroundError> {
     let g = ground_mask(cloud, how)?;
     let c = cloud.classification_mut();
     let mut n = 0;
