@@ -170,7 +170,8 @@ fn write_files(
 }
 
 /// The default matcher, with the no-prior search settings overridable for experiments:
-/// ANCHORS (stems), PAIR_TOL (m), GATE (DBH sd), TOP_K.
+/// ANCHORS (stems), PAIR_TOL (m), GATE (DBH sd), TOP_K, and the score's MISS (missing
+/// penalty), SIGMA (m), COMPLETE (completeness).
 fn no_prior_method() -> LocateMethod {
     let mut c = cambium::locate::Consensus::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
@@ -182,6 +183,15 @@ fn no_prior_method() -> LocateMethod {
     }
     if let Some(v) = env("GATE") {
         c.dbh_gate_free = v;
+    }
+    if let Some(v) = env("MISS") {
+        c.missing_penalty = v;
+    }
+    if let Some(v) = env("SIGMA") {
+        c.sigma_m = v;
+    }
+    if let Some(v) = env("COMPLETE") {
+        c.completeness = v;
     }
     if let Some(v) = env("TOP_K") {
         c.top_k = v as usize;

@@ -59,7 +59,7 @@ pub struct Consensus {
     /// Pre-filter radius (m): half the other anchors (at most 3) must land this close to a
     /// global stem before a hypothesis is scored (1.6).
     pub prefilter_m: f64,
-    /// Hypotheses kept from the quick score for full scoring (400).
+    /// Hypotheses kept from the quick score for full scoring (3000).
     pub top_k: usize,
     /// Score lost per global stem inside the local footprint left unmatched (1.0: the log of
     /// ~0.15 (missed, aligned) over ~0.7 (no stem there, by chance)).
