@@ -201,6 +201,15 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
     let single = 1.0 - 0.7f64.powi(p.rigidness as i32);
     let double = 0.5 * (1.0 - 0.4f64.powi(p.rigidness as i32));
     let threshold = p.class_threshold / 100.0;
+    // How much of a spring's stretch each end takes, by (state of a, state of b): both free
+    // share it, a free end next to a stuck one takes it alone, stuck or absent ends none.
+    let coef: [[(f64, f64); 3]; 3] = {
+        let mut c = [[(0.0, 0.0); 3]; 3];
+        c[FREE as usize][FREE as usize] = (double, double);
+        c[FREE as usize][STUCK as usize] = (single, 0.0);
+        c[STUCK as usize][FREE as usize] = (0.0, single);
+        c
+    };
     let mut moving: Vec<u32> = (0..np as u32).filter(|&k| state[k as usize] == FREE).collect();
     let mut active: Vec<u32> = Vec::new();
     let mut mark = vec![0u32; np];
@@ -235,23 +244,20 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
         }
         for &a in &active {
             let a = a as usize;
-            let sa = state[a];
+            let row = &coef[state[a] as usize];
+            // Particle a's height stays in a register through its 16 springs (b is never a):
+            // the loop was bound by storing and reloading it, then by the chain of operations
+            // on it, which a ← a(1 − c) + b·c shortens (b·c does not wait for a). A spring with
+            // a coefficient of 0 leaves both ends exactly as they were.
+            let mut pa = pos[a];
             for &o in &offsets {
                 let b = (a as isize + o) as usize;
-                let sb = state[b];
-                if sb == ABSENT || (sa == STUCK && sb == STUCK) {
-                    continue;
-                }
-                let d = pos[b] - pos[a];
-                if sa == FREE && sb == FREE {
-                    pos[a] += d * double;
-                    pos[b] -= d * double;
-                } else if sa == FREE {
-                    pos[a] += d * single;
-                } else {
-                    pos[b] -= d * single;
-                }
+                let (ca, cb) = row[state[b] as usize];
+                let pb = pos[b];
+                pos[b] = pb - (pb - pa) * cb;
+                pa = pa * (1.0 - ca) + pb * ca;
             }
+            pos[a] = pa;
         }
         // The largest move of the free cloth, then collisions.
         let mut max_move = 0.0f64;
