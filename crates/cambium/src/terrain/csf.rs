@@ -11,6 +11,11 @@
 //! the spring correction after `rigidness` relaxations is `1 - 0.7^n` of the gap for one movable
 //! particle and `(1 - 0.4^n) / 2` each for two, and the optional slope post-processing lets the
 //! still-movable parts of the cloth that lie within 0.3 m of their collision heights snap to them.
+//!
+//! Unlike the authors' code, the springs are relaxed in bands of 48 rows on all cores (the
+//! bands' edge rows after them), not in one row-major sweep: the same physics in a slightly
+//! different order, 98.8 % label agreement with the C++ code on lidR's Topography.laz and
+//! 99.96 % on Megaplot.laz, 3.6–3.7× faster on 2 cores (`bench/compare_csf.sh`).
 
 use super::GroundError;
 use crate::cloud::PointCloud;
@@ -212,22 +217,42 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
     };
     let mut moving: Vec<u32> = (0..np as u32).filter(|&k| state[k as usize] == FREE).collect();
     let mut active: Vec<u32> = Vec::new();
+    let n_bands = py.div_ceil(BAND_ROWS);
+    let mut edge: Vec<u32> = Vec::new();
     let mut mark = vec![0u32; np];
     let mut stamp = 0u32;
     for _ in 0..p.iterations {
-        for &k in &moving {
-            let k = k as usize;
-            let t = pos[k];
-            pos[k] = pos[k] + (pos[k] - old[k]) * (1.0 - DAMPING) - fall;
-            old[k] = t;
+        // Most of the cloth moving (the first tens of iterations, most of the time): whole rows
+        // in parallel; later, the few free particles one by one.
+        let whole = moving.len() * 8 > np;
+        let step = |pos: &mut f64, old: &mut f64| {
+            let t = *pos;
+            *pos = *pos + (*pos - *old) * (1.0 - DAMPING) - fall;
+            *old = t;
+        };
+        if whole {
+            pos.par_chunks_mut(px)
+                .zip(old.par_chunks_mut(px))
+                .zip(state.par_chunks(px))
+                .for_each(|((p, o), s)| {
+                    for ((p, o), s) in p.iter_mut().zip(o).zip(s) {
+                        if *s == FREE {
+                            step(p, o);
+                        }
+                    }
+                });
+        } else {
+            for &k in &moving {
+                let k = k as usize;
+                step(&mut pos[k], &mut old[k]);
+            }
         }
         // Springs: each particle is tied to its 8 immediate and 8 second neighbours (two cells
         // away, straight and diagonal) and pulls on each in turn, so every spring acts twice, in
         // row-major order, as in the reference code. Only particles that are free, or next to a
-        // free one, can change anything: those are visited.
+        // free one, can change anything: those are visited, in ascending order.
         active.clear();
-        if moving.len() * 8 > np {
-            // Most of the cloth moves: visit it all.
+        if whole {
             active.extend((0..np as u32).filter(|&k| state[k as usize] != ABSENT));
         } else {
             stamp += 1;
@@ -242,33 +267,80 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
             }
             active.sort_unstable();
         }
-        for &a in &active {
-            let a = a as usize;
-            let row = &coef[state[a] as usize];
-            // Particle a's height stays in a register through its 16 springs (b is never a):
-            // the loop was bound by storing and reloading it, then by the chain of operations
-            // on it, which a ← a(1 − c) + b·c shortens (b·c does not wait for a). A spring with
-            // a coefficient of 0 leaves both ends exactly as they were.
-            let mut pa = pos[a];
-            for &o in &offsets {
-                let b = (a as isize + o) as usize;
-                let (ca, cb) = row[state[b] as usize];
-                let pb = pos[b];
-                pos[b] = pb - (pb - pa) * cb;
-                pa = pa * (1.0 - ca) + pb * ca;
-            }
-            pos[a] = pa;
+        // Bands of rows relax in parallel: a particle at least two rows inside its band only
+        // pulls on particles of that band; the particles of the bands' edge rows follow, in
+        // order, once all bands are done. The bands depend on the grid alone, not on the
+        // number of threads, so the cloth is the same on any machine. `active` is ascending,
+        // so each band's inner particles, and each run of edge ones, are a range of it.
+        let at_row = |r: usize| active.partition_point(|&k| (k as usize) < r * px);
+        let mut inner: Vec<(usize, &[u32])> = Vec::with_capacity(n_bands);
+        edge.clear();
+        for band in 0..n_bands {
+            let (s, e) = (band * BAND_ROWS, ((band + 1) * BAND_ROWS).min(py));
+            let (i0, i1) = if e >= s + 5 {
+                (at_row(s + 2), at_row(e - 2))
+            } else {
+                (at_row(e), at_row(e))
+            };
+            edge.extend_from_slice(&active[at_row(s)..i0]);
+            inner.push((s * px, &active[i0..i1]));
+            edge.extend_from_slice(&active[i1..at_row(e)]);
         }
+        let mut slices: Vec<&mut [f64]> = Vec::with_capacity(n_bands);
+        let mut rest: &mut [f64] = &mut pos;
+        for band in 0..n_bands {
+            let rows = ((band + 1) * BAND_ROWS).min(py) - band * BAND_ROWS;
+            let (head, tail) = rest.split_at_mut(rows * px);
+            slices.push(head);
+            rest = tail;
+        }
+        // Two bands to a task, their particles interleaved: each particle's 16 springs are a
+        // chain of dependent operations, and two independent chains keep the core busy.
+        let mut tasks: Vec<Vec<(usize, &mut [f64], &[u32])>> = Vec::new();
+        for (slice, (base, list)) in slices.into_iter().zip(inner) {
+            match tasks.last_mut() {
+                Some(last) if last.len() == 1 => last.push((base, slice, list)),
+                _ => tasks.push(vec![(base, slice, list)]),
+            }
+        }
+        tasks.par_iter_mut().for_each(|task| match task.as_mut_slice() {
+            [(b1, s1, l1), (b2, s2, l2)] => relax_two(s1, *b1, l1, s2, *b2, l2, &state, &offsets, &coef),
+            [(b1, s1, l1)] => relax(s1, *b1, l1, &state, &offsets, &coef),
+            _ => {}
+        });
+        relax(&mut pos, 0, &edge, &state, &offsets, &coef);
         // The largest move of the free cloth, then collisions.
-        let mut max_move = 0.0f64;
-        for &k in &moving {
-            let k = k as usize;
-            max_move = max_move.max((pos[k] - old[k]).abs());
-            if pos[k] <= h[k] {
-                pos[k] = h[k];
-                state[k] = STUCK;
+        let max_move = if whole {
+            pos.par_chunks_mut(px)
+                .zip(old.par_chunks(px))
+                .zip(state.par_chunks_mut(px))
+                .zip(h.par_chunks(px))
+                .map(|(((p, o), s), h)| {
+                    let mut m = 0.0f64;
+                    for (((p, o), s), h) in p.iter_mut().zip(o).zip(s.iter_mut()).zip(h) {
+                        if *s == FREE {
+                            m = m.max((*p - o).abs());
+                            if *p <= *h {
+                                *p = *h;
+                                *s = STUCK;
+                            }
+                        }
+                    }
+                    m
+                })
+                .reduce(|| 0.0, f64::max)
+        } else {
+            let mut m = 0.0f64;
+            for &k in &moving {
+                let k = k as usize;
+                m = m.max((pos[k] - old[k]).abs());
+                if pos[k] <= h[k] {
+                    pos[k] = h[k];
+                    state[k] = STUCK;
+                }
             }
-        }
+            m
+        };
         moving.retain(|&k| state[k as usize] == FREE);
         if moving.is_empty() || (max_move != 0.0 && max_move < threshold) {
             break;
@@ -283,6 +355,76 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
         }
     }
     (out_pos, out_free)
+}
+
+/// Rows of the cloth per band relaxed in parallel.
+const BAND_ROWS: usize = 48;
+
+/// Relaxes the springs of particles `list` (indices into the padded grid, ascending) in a slice
+/// of heights that starts at grid index `base`.
+fn relax(
+    pos: &mut [f64],
+    base: usize,
+    list: &[u32],
+    state: &[u8],
+    offsets: &[isize],
+    coef: &[[(f64, f64); 3]; 3],
+) {
+    for &a in list {
+        let a = a as usize;
+        let row = &coef[state[a] as usize];
+        let la = a - base;
+        // Particle a's height stays in a register through its 16 springs (b is never a): the
+        // loop was bound by storing and reloading it, then by the chain of operations on it,
+        // which a ← a(1 − c) + b·c shortens (b·c does not wait for a). A spring with a
+        // coefficient of 0 leaves both ends exactly as they were.
+        let mut pa = pos[la];
+        for &o in offsets {
+            let (ca, cb) = row[state[(a as isize + o) as usize] as usize];
+            let lb = (la as isize + o) as usize;
+            let pb = pos[lb];
+            pos[lb] = pb - (pb - pa) * cb;
+            pa = pa * (1.0 - ca) + pb * ca;
+        }
+        pos[la] = pa;
+    }
+}
+
+/// [`relax`] for two independent lists at once, alternating particle by particle; each list in
+/// its own order, so the result is the same as relaxing one list, then the other.
+#[allow(clippy::too_many_arguments)]
+fn relax_two(
+    pos1: &mut [f64],
+    base1: usize,
+    list1: &[u32],
+    pos2: &mut [f64],
+    base2: usize,
+    list2: &[u32],
+    state: &[u8],
+    offsets: &[isize],
+    coef: &[[(f64, f64); 3]; 3],
+) {
+    let n = list1.len().min(list2.len());
+    for (&a1, &a2) in list1[..n].iter().zip(&list2[..n]) {
+        let (a1, a2) = (a1 as usize, a2 as usize);
+        let (r1, r2) = (&coef[state[a1] as usize], &coef[state[a2] as usize]);
+        let (l1, l2) = (a1 - base1, a2 - base2);
+        let (mut p1, mut p2) = (pos1[l1], pos2[l2]);
+        for &o in offsets {
+            let (c1, d1) = r1[state[(a1 as isize + o) as usize] as usize];
+            let (c2, d2) = r2[state[(a2 as isize + o) as usize] as usize];
+            let (m1, m2) = ((l1 as isize + o) as usize, (l2 as isize + o) as usize);
+            let (q1, q2) = (pos1[m1], pos2[m2]);
+            pos1[m1] = q1 - (q1 - p1) * d1;
+            pos2[m2] = q2 - (q2 - p2) * d2;
+            p1 = p1 * (1.0 - c1) + q1 * c1;
+            p2 = p2 * (1.0 - c2) + q2 * c2;
+        }
+        pos1[l1] = p1;
+        pos2[l2] = p2;
+    }
+    relax(pos1, base1, &list1[n..], state, offsets, coef);
+    relax(pos2, base2, &list2[n..], state, offsets, coef);
 }
 
 /// Fills particles without a point from the nearest filled particle along their row and column,
@@ -397,6 +539,16 @@ mod tests {
             "{agree} of {}",
             truth.len()
         );
+    }
+
+    #[test]
+    fn same_cloth_on_any_number_of_threads() {
+        // The scene's 64 rows of particles make two bands.
+        let (c, _) = scene();
+        let many = csf_ground(&c, &Csf::default()).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let one = pool.install(|| csf_ground(&c, &Csf::default()).unwrap());
+        assert_eq!(many, one);
     }
 
     #[test]
