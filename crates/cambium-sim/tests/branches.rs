@@ -65,3 +65,35 @@ fn thick_branches_by_local_width_and_by_density() {
     // trees scanned from four corners): the widths of twigs near forks and crossings run high.
     assert!(rel > -0.3 && rel < 0.35, "{rel}");
 }
+
+/// The wood removed on the default orchard of `cambium simulate --scene orchard` (TLS from the
+/// alleys between the rows), against the pruned branches' true volume.
+#[test]
+fn removed_wood_of_the_default_orchard_is_within_15_percent() {
+    let p = OrchardParams::default();
+    let hh = 0.5 * (p.rows as f64 - 1.0) * p.row_spacing_m;
+    let positions: Vec<[f64; 2]> = (0..p.rows.saturating_sub(1).max(1))
+        .map(|r| [0.0, -hh + (r as f64 + 0.5) * p.row_spacing_m])
+        .collect();
+    let tp = TlsParams {
+        positions,
+        ..TlsParams::default()
+    };
+    // Measured here +4.6 % (seed 2) and +6.5 % (3); with `cambium change` on the simulator's
+    // files +12.8 % (seed 1), +5.3 % (2), +6.4 % (3), +12.0 % (5), +7.2 % (9).
+    for seed in [2, 3] {
+        let o = orchard::generate(&p, seed);
+        let before = tls::scan(&o.before, &tp, seed).into_cloud([0.0; 3]);
+        let after = tls::scan(&o.after, &tp, seed ^ 0xa5a5).into_cloud([0.0; 3]);
+        let (b, a): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (before.points().collect(), after.points().collect());
+        let truth: f64 = o.branches.iter().filter(|b| b.pruned).map(|b| b.volume_m3).sum();
+        let w = removed_wood(&b, &a, &WoodVolume::default());
+        let rel = w.volume_m3 / truth - 1.0;
+        eprintln!(
+            "seed {seed}: removed wood {:.5} m³ vs pruned {truth:.5} m³ ({:+.1} %)",
+            w.volume_m3,
+            100.0 * rel
+        );
+        assert!(rel.abs() < 0.15, "seed {seed}: {rel:+.3}");
+    }
+}
