@@ -15,7 +15,7 @@ use crate::index::{KdTree, VoxelIndex};
 use serde::Serialize;
 
 mod pruned;
-pub use pruned::{removed_wood, RemovedWood, WoodVolume};
+pub use pruned::{removed_wood, RemovedWood, WoodVolume, NOISY_M};
 
 /// Point density (points / m³) of every point within `radius_m`.
 pub fn point_density(points: &[[f64; 3]], radius_m: f64) -> Vec<f64> {
@@ -111,6 +111,36 @@ fn diameter_from_spread(l2: f64, l3: f64) -> f64 {
     let rho = ((l3.max(0.0) / l2 - 0.15) / 0.85).clamp(0.0, 1.0);
     let k = 2.0 * 3f64.sqrt() * (1.0 - rho) + 2.0 * 2f64.sqrt() * rho;
     k * l2.sqrt()
+}
+
+/// The cloud's range noise (m, one sd) as the thickness of its flat patches: the smallest
+/// spread of neighbourhoods of radius `radius_m` that are discs rather than lines (the middle
+/// spread at least a quarter of the largest), the median over up to `samples` points taken
+/// evenly through the cloud. `None` with no flat patch. On ground and trunks a TLS cloud gives
+/// a few mm, a backpack cloud 1–2 cm: twigs thinner than that cannot be measured.
+pub fn surface_noise(points: &[[f64; 3]], radius_m: f64, samples: usize) -> Option<f64> {
+    use rayon::prelude::*;
+    if points.is_empty() || !(radius_m > 0.0) || samples == 0 {
+        return None;
+    }
+    let tree = KdTree::build(points);
+    let step = points.len().div_ceil(samples).max(1);
+    let mut thickness: Vec<f64> = (0..points.len())
+        .into_par_iter()
+        .step_by(step)
+        .filter_map(|i| {
+            let nn = tree.within(&points[i], radius_m);
+            if nn.len() < 20 {
+                return None;
+            }
+            let w = crate::linalg::eigenvalues3(&crate::linalg::scatter(points, &nn));
+            (w[1] >= 0.25 * w[0]).then(|| w[2].max(0.0).sqrt())
+        })
+        .collect();
+    if thickness.is_empty() {
+        return None;
+    }
+    Some(upper_median(&mut thickness))
 }
 
 /// Thick (true) where the density exceeds mean + k·sd of the densities.
@@ -316,6 +346,29 @@ pub fn linear_fit(x: &[f64], y: &[f64]) -> Option<LinearFit> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn surface_noise_is_the_thickness_of_flat_patches() {
+        let mut rng = crate::rng::Stream::new(7);
+        // Box–Muller normals.
+        let mut normal = move || {
+            let (u, v) = (rng.uniform().max(1e-300), rng.uniform());
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        };
+        let mut plane = |sd: f64| -> Vec<[f64; 3]> {
+            (0..40_000)
+                .map(|i| [(i % 200) as f64 * 0.01, (i / 200) as f64 * 0.01, sd * normal()])
+                .collect()
+        };
+        let clean = surface_noise(&plane(0.0), 0.1, 2000).unwrap();
+        let noisy = surface_noise(&plane(0.01), 0.1, 2000).unwrap();
+        assert!(clean < 1e-6, "{clean}");
+        assert!((noisy - 0.01).abs() < 0.0015, "{noisy}");
+        // A line (a wire) has no flat patch; nothing at all has no noise.
+        let line: Vec<[f64; 3]> = (0..1000).map(|i| [i as f64 * 0.005, 0.0, 0.0]).collect();
+        assert_eq!(surface_noise(&line, 0.1, 100), None);
+        assert_eq!(surface_noise(&[], 0.1, 100), None);
+    }
 
     #[test]
     fn diameter_from_the_spread_of_one_sided_and_all_round_hits() {
