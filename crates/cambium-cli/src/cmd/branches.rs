@@ -230,12 +230,9 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(noise) = wood.noise_m.filter(|&n| n > branches::NOISY_M) {
         // A warning, not a summary line: shown even with -q.
         eprintln!(
-            "{}",
-            format_args!(
             "warning: {}: flat surfaces are {:.1} mm thick (range noise); branches thinner than a few times that read too thick, so the removed wood volume runs high (about 13 times the true volume on a simulated backpack orchard with 6 mm)",
             a.before.display(),
             1000.0 * noise
-            )
         );
     }
     let wood_in =

@@ -220,10 +220,11 @@ impl<const D: usize> KdTree<D> {
     /// A dual-tree count (after Gray & Moore 2001): the query tree is walked down together with
     /// a list of candidate nodes, and a candidate wholly within `r` of every point of a query
     /// node is counted once for all of them, one wholly beyond is dropped, for the whole
-    /// subtree. At a query group (a node of few points), the points of the candidate leaves still straddling are sorted
-    /// one by one against the group's box, and each query point tests only those left
-    /// undecided (10 M orchard points at r = 0.2 m: 11.1 s where walking the tree from each
-    /// leaf took 20.8 s).
+    /// subtree. At a query group (a node of few points), the points of the candidate leaves
+    /// still straddling are sorted one by one against the group's box, and each query point
+    /// tests only those left undecided (10 M orchard points at r = 0.2 m: 11.1 s where walking
+    /// the tree from each leaf took 20.8 s). The points are copied once, 8·D bytes each, while
+    /// counting.
     pub fn count_within_each(&self, r: f64, n_original: usize) -> Vec<u32> {
         let mut out = vec![0u32; n_original];
         if self.nodes.is_empty() || r.is_nan() || r < 0.0 {

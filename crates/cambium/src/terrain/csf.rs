@@ -249,8 +249,8 @@ fn simulate(ihv: &[f64], nx: usize, ny: usize, init: f64, p: &Csf) -> (Vec<f64>,
         }
         // Springs: each particle is tied to its 8 immediate and 8 second neighbours (two cells
         // away, straight and diagonal) and pulls on each in turn, so every spring acts twice, in
-        // row-major order, as in the reference code. Only particles that are free, or next to a
-        // free one, can change anything: those are visited, in ascending order.
+        // row-major order (within each band, below), as in the reference code. Only particles
+        // that are free, or next to a free one, can change anything: those are visited.
         active.clear();
         if whole {
             active.extend((0..np as u32).filter(|&k| state[k as usize] != ABSENT));

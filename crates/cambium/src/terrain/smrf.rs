@@ -109,7 +109,7 @@ pub fn smrf_ground(cloud: &PointCloud, p: &Smrf) -> Result<Vec<bool>, GroundErro
             res: c,
             cells,
             max: MAX_CELLS,
-            option: "--cell",
+            option: "--smrf-cell",
         });
     }
     let nx = ((x1 - x0) / c).floor() as usize + 1;
@@ -125,6 +125,7 @@ pub fn smrf_ground(cloud: &PointCloud, p: &Smrf) -> Result<Vec<bool>, GroundErro
     for &i in &finite {
         let k = zmin.index(cloud.x[i], cloud.y[i]);
         let v = &mut zmin.z[k];
+        // Also when the cell is still empty (NaN).
         if !(cloud.z[i] >= *v) {
             *v = cloud.z[i];
         }
@@ -372,7 +373,7 @@ mod tests {
         // A huge empty extent is refused before allocating.
         let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e7, 1e7, 0.0]]);
         let e = smrf_ground(&c, &p).unwrap_err();
-        assert!(e.to_string().contains("--cell"), "{e}");
+        assert!(e.to_string().contains("--smrf-cell"), "{e}");
         assert!(smrf_ground(&c, &Smrf { cell_m: 0.0, ..p }).is_err());
     }
 }
