@@ -227,7 +227,9 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
             ..Default::default()
         },
     );
-    if let Some(noise) = wood.noise_m.filter(|&n| n > branches::NOISY_M) {
+    // The cloud's range noise: twigs are lost in more than a few mm of it.
+    let noise_m = branches::surface_noise(&before, 0.1, 20_000);
+    if let Some(noise) = noise_m.filter(|&n| n > branches::NOISY_M) {
         // A warning, not a summary line: shown even with -q.
         eprintln!(
             "warning: {}: flat surfaces are {:.1} mm thick (range noise); branches thinner than a few times that read too thick, so the removed wood volume runs high (about 13 times the true volume on a simulated backpack orchard with 6 mm)",
@@ -262,7 +264,7 @@ pub fn run_change(a: ChangeArgs, ctx: &Ctx) -> anyhow::Result<()> {
             .collect();
         println!(
             "{}",
-            serde_json::json!({"total": all, "removed_wood": wood, "blocks": rows, "weight_fit": fit})
+            serde_json::json!({"total": all, "removed_wood": wood, "noise_m": noise_m, "blocks": rows, "weight_fit": fit})
         );
     } else {
         println!(

@@ -9,12 +9,13 @@
 //! points in its width ball and none measured in its smoothing neighbourhood) takes the median
 //! diameter of the nearest measured points. Wood that no scan saw is not counted: this is the
 //! volume of the wood seen, which is why the estimate runs low on occluded trees. Range noise
-//! comparable to the twigs (backpack LiDAR, 1–2 cm) swamps their widths: the cloud's noise is
-//! reported with the volume so that callers can say so.
+//! comparable to the twigs (backpack LiDAR, 1–2 cm) swamps their widths: callers can measure it
+//! with [`super::surface_noise`] and compare it with [`NOISY_M`].
 
-use super::{local_width, surface_noise, upper_median};
+use super::{local_width, upper_median};
 
-/// Range noise above which thin branches cannot be measured (m): the widths of 1 cm twigs
+/// Range noise ([`super::surface_noise`]) above which thin branches cannot be measured (m),
+/// nor the removed wood be trusted: the widths of 1 cm twigs
 /// come out 3–6 times too large on a simulated backpack (MLS) orchard whose flat patches are
 /// 6 mm thick, and right on TLS with 1.2 mm.
 pub const NOISY_M: f64 = 0.004;
@@ -63,9 +64,6 @@ pub struct RemovedWood {
     pub unmeasured_points: usize,
     pub length_m: f64,
     pub volume_m3: f64,
-    /// Range noise of the cloud before (m), see [`surface_noise`]: above [`NOISY_M`] the twigs
-    /// are lost in it and the volume is not to be trusted.
-    pub noise_m: Option<f64>,
     #[serde(skip)]
     pub points: Vec<(u32, f64)>,
 }
@@ -100,7 +98,6 @@ pub fn removed_wood(before: &[[f64; 3]], after: &[[f64; 3]], p: &WoodVolume) -> 
     if removed.is_empty() {
         return RemovedWood::default();
     }
-    let noise_m = surface_noise(before, 0.1, 20_000);
     let q: Vec<[f64; 3]> = removed.iter().map(|&i| before[i as usize]).collect();
     let mut d = local_width(&q, p.width_radius_m);
     let tree = KdTree::build(&q);
@@ -148,7 +145,6 @@ pub fn removed_wood(before: &[[f64; 3]], after: &[[f64; 3]], p: &WoodVolume) -> 
         unmeasured_points: d.iter().filter(|v| !v.is_finite()).count(),
         length_m: shares.iter().map(|s| s.0).sum(),
         volume_m3: shares.iter().map(|s| s.1).sum(),
-        noise_m,
         points: removed.iter().zip(&shares).map(|(&i, s)| (i, s.1)).collect(),
     }
 }

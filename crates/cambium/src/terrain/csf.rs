@@ -372,19 +372,10 @@ fn relax(
 ) {
     for &a in list {
         let a = a as usize;
-        let row = &coef[state[a] as usize];
-        let la = a - base;
-        // Particle a's height stays in a register through its 16 springs (b is never a): the
-        // loop was bound by storing and reloading it, then by the chain of operations on it,
-        // which a ← a(1 − c) + b·c shortens (b·c does not wait for a). A spring with a
-        // coefficient of 0 leaves both ends exactly as they were.
+        let (row, la) = (&coef[state[a] as usize], a - base);
         let mut pa = pos[la];
         for &o in offsets {
-            let (ca, cb) = row[state[(a as isize + o) as usize] as usize];
-            let lb = (la as isize + o) as usize;
-            let pb = pos[lb];
-            pos[lb] = pb - (pb - pa) * cb;
-            pa = pa * (1.0 - ca) + pb * ca;
+            pa = pull(pos, la, a, o, row, state, pa);
         }
         pos[la] = pa;
     }
@@ -411,20 +402,29 @@ fn relax_two(
         let (l1, l2) = (a1 - base1, a2 - base2);
         let (mut p1, mut p2) = (pos1[l1], pos2[l2]);
         for &o in offsets {
-            let (c1, d1) = r1[state[(a1 as isize + o) as usize] as usize];
-            let (c2, d2) = r2[state[(a2 as isize + o) as usize] as usize];
-            let (m1, m2) = ((l1 as isize + o) as usize, (l2 as isize + o) as usize);
-            let (q1, q2) = (pos1[m1], pos2[m2]);
-            pos1[m1] = q1 - (q1 - p1) * d1;
-            pos2[m2] = q2 - (q2 - p2) * d2;
-            p1 = p1 * (1.0 - c1) + q1 * c1;
-            p2 = p2 * (1.0 - c2) + q2 * c2;
+            p1 = pull(pos1, l1, a1, o, r1, state, p1);
+            p2 = pull(pos2, l2, a2, o, r2, state, p2);
         }
         pos1[l1] = p1;
         pos2[l2] = p2;
     }
     relax(pos1, base1, &list1[n..], state, offsets, coef);
     relax(pos2, base2, &list2[n..], state, offsets, coef);
+}
+
+/// One spring of particle `a` (at `la` in the slice `pos`, height `pa` held by the caller) to
+/// its neighbour at offset `o`: moves the neighbour in `pos` and returns a's new height.
+/// Particle a's height stays in a register through its 16 springs (b is never a): the loop was
+/// bound by storing and reloading it, then by the chain of operations on it, which
+/// a ← a(1 − c) + b·c shortens (b·c does not wait for a). A spring with a coefficient of 0
+/// leaves both ends exactly as they were.
+#[inline(always)]
+fn pull(pos: &mut [f64], la: usize, a: usize, o: isize, row: &[(f64, f64); 3], state: &[u8], pa: f64) -> f64 {
+    let (ca, cb) = row[state[(a as isize + o) as usize] as usize];
+    let lb = (la as isize + o) as usize;
+    let pb = pos[lb];
+    pos[lb] = pb - (pb - pa) * cb;
+    pa * (1.0 - ca) + pb * ca
 }
 
 /// Fills particles without a point from the nearest filled particle along their row and column,

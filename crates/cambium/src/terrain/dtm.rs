@@ -38,6 +38,22 @@ impl HasPosition for GroundVertex {
 /// How far outside the ground's hull inverse-distance weighting reaches for neighbours.
 const IDW_NEIGHBOURS: usize = 8;
 
+/// Inverse-distance-squared mean of `values` (indexed like the points of `xy`) over the
+/// [`IDW_NEIGHBOURS`] points nearest to `q`; a point at `q` itself gives its value.
+pub(super) fn idw(xy: &KdTree<2>, values: &[f64], q: [f64; 2]) -> f64 {
+    let mut sw = 0.0;
+    let mut sz = 0.0;
+    for (i, d) in xy.knn(&q, IDW_NEIGHBOURS) {
+        if d < 1e-9 {
+            return values[i];
+        }
+        let w = 1.0 / (d * d);
+        sw += w;
+        sz += w * values[i];
+    }
+    sz / sw
+}
+
 /// A triangulated terrain.
 pub struct Tin {
     tri: DelaunayTriangulation<GroundVertex>,
@@ -108,18 +124,7 @@ impl Tin {
     }
 
     fn idw(&self, x: f64, y: f64) -> f64 {
-        let nn = self.xy.knn(&[x, y], IDW_NEIGHBOURS);
-        let mut sw = 0.0;
-        let mut sz = 0.0;
-        for (i, d) in nn {
-            if d < 1e-9 {
-                return self.z[i];
-            }
-            let w = 1.0 / (d * d);
-            sw += w;
-            sz += w * self.z[i];
-        }
-        sz / sw
+        idw(&self.xy, &self.z, [x, y])
     }
 
     /// Ground height at (x, y), using and updating a locate hint.

@@ -22,6 +22,7 @@
 //! discs eat away a little at a time can pass for ground: measured on a 12 m block 8 m high,
 //! slopes up to 0.45 with `slope` 0.5 are clean, 0.6 with 0.65 leaves 3 % of points wrong.
 
+use super::dtm::idw;
 use super::GroundError;
 use crate::cloud::PointCloud;
 use crate::index::KdTree;
@@ -217,7 +218,8 @@ impl Grid {
     }
 }
 
-/// Empty (NaN) cells take the inverse-distance mean of the 8 nearest filled cells.
+/// Empty (NaN) cells take the inverse-distance mean of the 8 nearest filled cells (as the TIN
+/// beyond its hull).
 fn fill_empty(z: &[f64], nx: usize) -> Vec<f64> {
     let filled: Vec<usize> = (0..z.len()).filter(|&k| z[k].is_finite()).collect();
     if filled.len() == z.len() || filled.is_empty() {
@@ -225,19 +227,15 @@ fn fill_empty(z: &[f64], nx: usize) -> Vec<f64> {
     }
     let centre = |k: usize| [(k % nx) as f64, (k / nx) as f64];
     let tree = KdTree::build(&filled.iter().map(|&k| centre(k)).collect::<Vec<_>>());
+    let values: Vec<f64> = filled.iter().map(|&k| z[k]).collect();
     (0..z.len())
         .into_par_iter()
         .map(|k| {
             if z[k].is_finite() {
-                return z[k];
+                z[k]
+            } else {
+                idw(&tree, &values, centre(k))
             }
-            let (mut sw, mut s) = (0.0, 0.0);
-            for (j, d) in tree.knn(&centre(k), 8) {
-                let w = 1.0 / (d * d);
-                sw += w;
-                s += w * z[filled[j]];
-            }
-            s / sw
         })
         .collect()
 }
