@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls]`
-//! (env STEP: TLS angular step, degrees; DENSITY: stems/ha; PLOT: plot side, m).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; DENSITY: stems/ha; PLOT: plot side, m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -29,6 +29,9 @@ fn main() {
             use cambium_sim::sensor::mls;
             let mp = mls::MlsParams {
                 waypoints: mls::default_waypoints(g.plot_half),
+                drift_m: env("DRIFT", 0.03),
+                heading_drift_deg: env("HEADING_DRIFT", 0.1),
+                range_noise_m: env("NOISE", 0.015),
                 ..Default::default()
             };
             let mut rng = cambium_sim::rng::scene_rng(seed, 9);
@@ -53,6 +56,10 @@ fn main() {
             (s.into_cloud([0.0; 3]), Inventory::tls())
         }
     };
+    let mut params = params;
+    if std::env::var("PASS_GAP").is_ok() {
+        params.pass_gap_s = Some(env("PASS_GAP", 2.0)).filter(|g| *g > 0.0);
+    }
     let res = inventory(&cloud, &params, &NoProgress).unwrap();
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
@@ -66,13 +73,15 @@ fn main() {
             plot: Some((0.0, 0.0, half)),
         },
     );
-    println!("tree  ref_dbh_cm  est_dbh_cm  err_cm  ref_h  est_h  slices  arc  rmse_mm  note");
+    println!(
+        "tree  ref_dbh_cm  est_dbh_cm  err_cm  ref_h  est_h  slices  arc  rmse_mm  x,y  top  source  note"
+    );
     for pr in &r.pairs {
         let d = &res.trees[pr.detected];
         let t = &g.trees[pr.reference];
         let e = d.dbh_m.map(|v| 100.0 * (v - t.dbh_m));
         println!(
-            "{:4}  {:8.1}  {:8.1}  {:6.2}  {:5.1}  {:5.1}  {:3}  {:.2}  {:5.1}  {:.2},{:.2}  {}",
+            "{:4}  {:8.1}  {:8.1}  {:6.2}  {:5.1}  {:5.1}  {:3}  {:.2}  {:5.1}  {:.2},{:.2}  {} {}  {}",
             t.tree_id,
             100.0 * t.dbh_m,
             d.dbh_m.map_or(f64::NAN, |v| 100.0 * v),
@@ -84,6 +93,8 @@ fn main() {
             d.rmse_m.map_or(f64::NAN, |v| 1000.0 * v),
             t.x,
             t.y,
+            if d.top_seen { "seen" } else { "unseen" },
+            d.height_source,
             d.note
         );
     }

@@ -211,6 +211,42 @@ pub fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
     Some(x)
 }
 
+/// Solves the n×n system A x = b (A row-major) by Gaussian elimination with partial pivoting;
+/// `None` when A is singular.
+pub fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
+    if a.len() != n * n || b.len() != n {
+        return None;
+    }
+    for c in 0..n {
+        let p = (c..n).max_by(|&i, &j| a[i * n + c].abs().total_cmp(&a[j * n + c].abs()))?;
+        if !(a[p * n + c].abs() >= 1e-300) {
+            return None;
+        }
+        if p != c {
+            for k in 0..n {
+                a.swap(c * n + k, p * n + k);
+            }
+            b.swap(c, p);
+        }
+        for r in c + 1..n {
+            let f = a[r * n + c] / a[c * n + c];
+            if f == 0.0 {
+                continue;
+            }
+            for k in c..n {
+                a[r * n + k] -= f * a[c * n + k];
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for r in (0..n).rev() {
+        let s: f64 = (r + 1..n).map(|k| a[r * n + k] * x[k]).sum();
+        x[r] = (b[r] - s) / a[r * n + r];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
 /// Rotation matrix of the rotation vector `w` (axis × angle), by Rodrigues' formula.
 pub fn rotation_from_axis_angle(w: [f64; 3]) -> Mat3 {
     let th = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();

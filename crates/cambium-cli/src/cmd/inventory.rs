@@ -51,6 +51,11 @@ pub struct Args {
     /// slice): skip the terrain. A slice thinner than 1 m is measured from the slices it holds.
     #[arg(long)]
     pub normalized: bool,
+    /// With GPS times: a stem's points split into the scanner's passes where their times jump by
+    /// more than this (s), and each pass's drift is removed before the slices are measured.
+    /// 0 fits one circle through all passes.
+    #[arg(long, default_value_t = 2.0)]
+    pub pass_gap: f64,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.
     #[arg(long)]
     pub write_cloud: Option<PathBuf>,
@@ -80,6 +85,13 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let mut p = Inventory::for_platform(platform);
     p.seed = a.seed;
     p.normalized = a.normalized;
+    if !(a.pass_gap >= 0.0 && a.pass_gap.is_finite()) {
+        bail!(
+            "--pass-gap: expected 0 (off) or a gap in seconds, got {}",
+            a.pass_gap
+        );
+    }
+    p.pass_gap_s = (a.pass_gap > 0.0).then_some(a.pass_gap);
     if let Some(b) = &a.band {
         let (lo, hi) = pair(b, "--band")?;
         if !(lo >= 0.0 && hi > lo + 0.05 && hi < 10.0) {

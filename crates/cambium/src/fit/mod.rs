@@ -1,8 +1,10 @@
 //! Shape fitting shared by the pipeline stages; no knowledge of trees.
 
 pub mod circle;
+pub mod passes;
 
 pub use circle::{fit_circle, fit_circle_sampled, Circle, CircleFit, Ransac};
+pub use passes::{fit_circle_passes, passes_by_time};
 
 /// Why a fit has no answer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

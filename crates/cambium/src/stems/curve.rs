@@ -6,7 +6,7 @@
 use super::detect::Candidate;
 use super::{push_note, Inventory};
 use crate::cloud::PointCloud;
-use crate::fit::{fit_circle_sampled, Ransac};
+use crate::fit::{fit_circle, fit_circle_passes, fit_circle_sampled, passes_by_time, CircleFit, Ransac};
 use crate::index::KdTree;
 
 /// A stem, in the local frame.
@@ -39,6 +39,8 @@ struct Slice {
     r: f64,
     /// Diameter of the slice's circle.
     d: f64,
+    /// `d` is a silhouette's width, not a circle's.
+    calliper: bool,
     rmse: f64,
     arc: f64,
     csd: f64,
@@ -57,6 +59,16 @@ struct Axis {
 impl Axis {
     fn at(&self, h: f64) -> (f64, f64) {
         (self.x0 + self.bx * (h - 1.3), self.y0 + self.by * (h - 1.3))
+    }
+    /// A point (local x, y and height above ground) in the plane perpendicular to the axis at
+    /// height h, with the axis there as origin; `uv` from `basis`.
+    fn in_plane(&self, (u, v): ([f64; 3], [f64; 3]), q: [f64; 3], h: f64) -> [f64; 2] {
+        let (ax, ay) = self.at(h);
+        let d = [q[0] - ax, q[1] - ay, q[2] - h];
+        [
+            d[0] * u[0] + d[1] * u[1] + d[2] * u[2],
+            d[0] * v[0] + d[1] * v[1] + d[2] * v[2],
+        ]
     }
     fn basis(&self) -> ([f64; 3], [f64; 3]) {
         let n = (self.bx * self.bx + self.by * self.by + 1.0).sqrt();
@@ -132,15 +144,11 @@ pub fn stem_curve(
             let pts: Vec<[f64; 2]> = idx
                 .iter()
                 .map(|&i| {
-                    let d = [
-                        cloud.x[i] - origin[0] - ax,
-                        cloud.y[i] - origin[1] - ay,
-                        hag[i] - hc,
-                    ];
-                    [
-                        d[0] * u[0] + d[1] * u[1] + d[2] * u[2],
-                        d[0] * v[0] + d[1] * v[1] + d[2] * v[2],
-                    ]
+                    axis.in_plane(
+                        (u, v),
+                        [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]],
+                        hc,
+                    )
                 })
                 .collect();
             let how = Ransac {
@@ -167,11 +175,11 @@ pub fn stem_curve(
                 })
                 .map(|(&i, _)| i)
                 .collect();
-            let d = p
+            let calliper = p
                 .caliper
                 .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
-                .flatten()
-                .unwrap_or(2.0 * circle.r);
+                .flatten();
+            let d = calliper.unwrap_or(2.0 * circle.r);
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -181,6 +189,7 @@ pub fn stem_curve(
                 y: cy,
                 r: circle.r,
                 d,
+                calliper: calliper.is_some(),
                 rmse: circle.rmse,
                 arc: circle.arc_coverage,
                 csd: circle.circular_sd,
@@ -210,6 +219,7 @@ pub fn stem_curve(
         let (y0, by, _) = robust_line(&hs, &slices.iter().map(|s| s.y).collect::<Vec<_>>());
         axis = Axis { x0, y0, bx, by };
     }
+    correct_pass_drift(cloud, hag, origin, &axis, &mut slices, p);
     let span = slices.last().unwrap().h - slices[0].h;
     if slices.len() < p.min_curve.0 || span < p.min_curve.1 {
         tracing::debug!(
@@ -292,6 +302,102 @@ pub fn stem_curve(
         note,
     })
 }
+
+/// Removes the offsets between the scanner's passes over a stem before its slices are measured.
+///
+/// When the points carry GPS times, the stem's inliers are split into passes (time gaps of more
+/// than `pass_gap_s`); in each slice seen by two passes or more, one radius with a centre per pass
+/// is fitted (`fit_circle_passes`), and each pass's offset from the slice's centre is the median
+/// of those offsets over the slices — drift moves a pass's whole stem, not one slice. Each slice's
+/// points, moved back by their pass's offset, then take an ordinary geometric circle: the same
+/// freedom as before, so no extra noise bias, but no smear between passes either.
+fn correct_pass_drift(
+    cloud: &PointCloud,
+    hag: &[f64],
+    origin: [f64; 2],
+    axis: &Axis,
+    slices: &mut [Slice],
+    p: &Inventory,
+) {
+    let (Some(gap), Some(times)) = (p.pass_gap_s, cloud.gps_time.as_ref()) else {
+        return;
+    };
+    let mut all: Vec<usize> = slices.iter().flat_map(|s| s.inliers.iter().copied()).collect();
+    all.sort_unstable();
+    all.dedup();
+    let t: Vec<f64> = all.iter().map(|&i| times[i]).collect();
+    let (labels, n_passes) = passes_by_time(&t, gap, 20);
+    if !(2..=16).contains(&n_passes) {
+        return;
+    }
+    let pass_of = |i: usize| labels[all.binary_search(&i).expect("an inlier of a slice")];
+    let uv = axis.basis();
+    let plane =
+        |i: usize, h: f64| axis.in_plane(uv, [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]], h);
+    // Offsets of each pass in each slice that two passes or more see with 8 points or more.
+    let mut offsets: Vec<Vec<[f64; 2]>> = vec![Vec::new(); n_passes];
+    for s in slices.iter() {
+        let pts: Vec<[f64; 2]> = s.inliers.iter().map(|&i| plane(i, s.h)).collect();
+        let mut count = vec![0usize; n_passes];
+        let lab: Vec<usize> = s.inliers.iter().map(|&i| pass_of(i)).collect();
+        for &k in &lab {
+            count[k] += 1;
+        }
+        if count.iter().filter(|&&c| c >= 8).count() < 2 {
+            continue;
+        }
+        let Ok(one) = fit_circle(&pts, &CircleFit::Geometric) else {
+            continue;
+        };
+        let Ok((_, centres)) = fit_circle_passes(
+            &pts,
+            &lab,
+            n_passes,
+            (one.x, one.y, one.r),
+            one.rmse.max(0.002),
+            PASS_DRIFT_SD,
+        ) else {
+            continue;
+        };
+        for k in (0..n_passes).filter(|&k| count[k] >= 8) {
+            offsets[k].push([centres[k][0] - one.x, centres[k][1] - one.y]);
+        }
+    }
+    let shift: Vec<[f64; 2]> = offsets
+        .into_iter()
+        .map(|o| {
+            if o.len() < 3 {
+                return [0.0, 0.0];
+            }
+            [
+                median(o.iter().map(|d| d[0]).collect()),
+                median(o.iter().map(|d| d[1]).collect()),
+            ]
+        })
+        .collect();
+    if shift.iter().all(|d| d[0] == 0.0 && d[1] == 0.0) {
+        return;
+    }
+    for s in slices.iter_mut().filter(|s| !s.calliper) {
+        let pts: Vec<[f64; 2]> = s
+            .inliers
+            .iter()
+            .map(|&i| {
+                let (q, d) = (plane(i, s.h), shift[pass_of(i)]);
+                [q[0] - d[0], q[1] - d[1]]
+            })
+            .collect();
+        if let Ok(c) = fit_circle(&pts, &CircleFit::Geometric) {
+            // A refit far from the slice's circle has found something else.
+            if (c.r - s.r).abs() <= 0.25 * s.r {
+                s.d = 2.0 * c.r;
+            }
+        }
+    }
+}
+
+/// Prior spread of the passes' centres (m): SLAM drift and registration errors of a few cm.
+const PASS_DRIFT_SD: f64 = 0.05;
 
 /// The stem's width across the line of sight of a one-sided view (a calliper reading), when the
 /// slice shows both edges of the silhouette; `None` otherwise.

@@ -86,10 +86,20 @@ pub struct Inventory {
     /// other stems from a single scan position), their DBH from the stem curve's line.
     #[serde(default)]
     pub hidden_base: bool,
+    /// When the points carry GPS times, each slice's circle keeps one radius but gives every
+    /// pass of the scanner its own centre (`fit::fit_circle_passes`), so that SLAM drift or a
+    /// registration error between passes does not widen the stem; a pass ends where a stem's
+    /// times jump by more than this (s). `None` fits one circle through all passes.
+    #[serde(default = "default_pass_gap")]
+    pub pass_gap_s: Option<f64>,
 }
 
 fn default_min_curve() -> (usize, f64) {
     (4, 0.7)
+}
+
+fn default_pass_gap() -> Option<f64> {
+    Some(2.0)
 }
 
 impl Inventory {
@@ -118,6 +128,7 @@ impl Inventory {
             min_curve: default_min_curve(),
             caliper: true,
             hidden_base: true,
+            pass_gap_s: default_pass_gap(),
         }
     }
 
@@ -482,6 +493,61 @@ pub fn clip_to_plot(trees: &mut Vec<Tree>, plot: &PlotCircle) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three upright stems scanned on two passes, 50 s apart, from opposite sides; the second
+    /// pass's poses are off by 3 cm. Points carry GPS times; z is height above ground.
+    fn two_pass_stems() -> (PointCloud, Vec<(f64, f64, f64)>) {
+        let stems = [(0.0, 0.0, 0.10), (4.0, 1.0, 0.15), (-3.0, 3.5, 0.21)];
+        let mut rng = crate::rng::Stream::new(7);
+        let (mut pts, mut t) = (Vec::new(), Vec::new());
+        for (pass, shift, from) in [(0, [0.0, 0.0], 0.0f64), (1, [-0.025, 0.015], 180.0)] {
+            for &(x, y, r) in &stems {
+                for layer in 0..250 {
+                    let z = 0.3 + 0.02 * layer as f64;
+                    for k in 0..50 {
+                        // A half ring facing the pass's side, range noise ±4 mm.
+                        let a = (from - 85.0 + 3.4 * k as f64).to_radians();
+                        let rr = r + 0.008 * (rng.uniform() - 0.5);
+                        pts.push([x + shift[0] + rr * a.cos(), y + shift[1] + rr * a.sin(), z]);
+                        t.push(50.0 * pass as f64 + 0.01 * layer as f64);
+                    }
+                }
+            }
+        }
+        let mut cloud = PointCloud::from_xyz(&pts);
+        cloud.gps_time = Some(t);
+        (cloud, stems.to_vec())
+    }
+
+    #[test]
+    fn passes_offset_by_drift_keep_their_stems_diameters() {
+        let (cloud, stems) = two_pass_stems();
+        let run = |gap: Option<f64>| {
+            let p = Inventory {
+                normalized: true,
+                pass_gap_s: gap,
+                ..Inventory::mls()
+            };
+            let res = inventory(&cloud, &p, &crate::io::NoProgress).unwrap();
+            assert_eq!(res.trees.len(), 3);
+            stems
+                .iter()
+                .map(|&(x, y, r)| {
+                    let t = res.trees.iter().find(|t| (t.x - x).hypot(t.y - y) < 0.1).unwrap();
+                    t.dbh_m.unwrap() - 2.0 * r
+                })
+                .collect::<Vec<f64>>()
+        };
+        let with = run(Some(2.0));
+        let without = run(None);
+        for (a, b) in with.iter().zip(&without) {
+            assert!(a.abs() < 0.004, "per pass: DBH errors {with:?}");
+            assert!(
+                *b > 0.01,
+                "one circle through both passes: DBH errors {without:?}"
+            );
+        }
+    }
 
     #[test]
     fn tree_columns_match_the_fields() {
