@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; DENSITY: stems/ha; PLOT: plot side, m).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -32,6 +32,8 @@ fn main() {
                 drift_m: env("DRIFT", 0.03),
                 heading_drift_deg: env("HEADING_DRIFT", 0.1),
                 range_noise_m: env("NOISE", 0.015),
+                tilt_deg: env("TILT", 25.0),
+                head_rotation_hz: env("HEAD", 0.0),
                 ..Default::default()
             };
             let mut rng = cambium_sim::rng::scene_rng(seed, 9);
@@ -59,6 +61,22 @@ fn main() {
     let mut params = params;
     if std::env::var("PASS_GAP").is_ok() {
         params.pass_gap_s = Some(env("PASS_GAP", 2.0)).filter(|g| *g > 0.0);
+    }
+    if let Ok(at) = std::env::var("DUMP") {
+        // The points within 0.6 m of x,y (scene frame), as x,y,z,class CSV on stderr.
+        let v: Vec<f64> = at.split(',').filter_map(|t| t.parse().ok()).collect();
+        let cls = cloud.classification.clone().unwrap_or_default();
+        for i in 0..cloud.len() {
+            if (cloud.x[i] - v[0]).hypot(cloud.y[i] - v[1]) < 0.6 {
+                eprintln!(
+                    "{},{},{},{}",
+                    cloud.x[i],
+                    cloud.y[i],
+                    cloud.z[i],
+                    cls.get(i).copied().unwrap_or(0)
+                );
+            }
+        }
     }
     let res = inventory(&cloud, &params, &NoProgress).unwrap();
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();

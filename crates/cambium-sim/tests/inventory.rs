@@ -28,8 +28,13 @@ fn single_scan(seed: u64, origin: [f64; 3]) -> (forest::Generated, cambium::Poin
     (g, cloud)
 }
 
-/// Trees ≥ 10 cm within 15 m of `centre`, matched within 0.75 m.
-fn score(trees: &[cambium::stems::Tree], truth: &[TreeRow], centre: [f64; 2]) -> cambium::eval::Report {
+/// Trees ≥ 10 cm within `radius` of `centre`, matched within 0.75 m.
+fn score(
+    trees: &[cambium::stems::Tree],
+    truth: &[TreeRow],
+    centre: [f64; 2],
+    radius: f64,
+) -> cambium::eval::Report {
     let found: Vec<TreeRow> = trees.iter().map(|t| t.row()).collect();
     evaluate(
         &found,
@@ -37,7 +42,7 @@ fn score(trees: &[cambium::stems::Tree], truth: &[TreeRow], centre: [f64; 2]) ->
         &EvalParams {
             max_dist: 0.75,
             min_dbh: 0.1,
-            plot: Some((centre[0], centre[1], 15.0)),
+            plot: Some((centre[0], centre[1], radius)),
         },
     )
 }
@@ -51,7 +56,7 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
         t.x += 450_000.0;
         t.y += 5_300_000.0;
     }
-    let r = score(&res.trees, &truth, [450_000.0, 5_300_000.0]);
+    let r = score(&res.trees, &truth, [450_000.0, 5_300_000.0], 15.0);
     eprintln!("{r:?}");
     assert!(r.precision >= 0.95, "precision {}", r.precision);
     assert!(r.recall >= 0.8, "recall {}", r.recall);
@@ -61,6 +66,54 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
     for t in &res.trees {
         assert!(t.dbh_m.is_some() || !t.note.is_empty());
     }
+}
+
+/// A 20 m plot walked with a rotating-head scanner (a handheld or backpack MLS: VLP-16-like,
+/// spin axis horizontal, the head turning at 0.5 Hz; 1.5 cm range noise, SLAM drift up to 3 cm
+/// and 0.1°): every stem found, the drift between passes taken out of the diameters.
+#[test]
+fn mls_plot_with_slam_drift() {
+    use cambium_sim::sensor::mls;
+    let p = ForestParams {
+        plot_size_m: 20.0,
+        buffer_m: 5.0,
+        density_per_ha: 400.0,
+        ..ForestParams::default()
+    };
+    let seed = 13;
+    let g = forest::generate(&p, seed);
+    let mp = mls::MlsParams {
+        waypoints: mls::default_waypoints(g.plot_half),
+        tilt_deg: 90.0,
+        head_rotation_hz: 0.5,
+        ..Default::default()
+    };
+    let mut rng = cambium_sim::rng::scene_rng(seed, 9);
+    let err =
+        cambium_sim::path::PoseError::new(&mut rng, mp.drift_m, mp.heading_drift_deg, mp.drift_period_s);
+    let (returns, _, _) = mls::scan(&g.scene, &mp, &err, seed);
+    let cloud = returns.into_cloud([0.0; 3]);
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let run = |gap: Option<f64>| {
+        let params = Inventory {
+            pass_gap_s: gap,
+            ..Inventory::mls()
+        };
+        let res = inventory(&cloud, &params, &NoProgress).unwrap();
+        score(&res.trees, &truth, [0.0, 0.0], 10.0)
+    };
+    let with = run(Some(2.0));
+    let without = run(None);
+    eprintln!("per pass: {with:?}\none circle: {without:?}");
+    assert!(with.recall >= 0.97 && with.precision >= 0.95, "{with:?}");
+    assert!(with.dbh.rmse < 0.006, "DBH RMSE {} m", with.dbh.rmse);
+    assert!(
+        with.dbh.rmse < 0.8 * without.dbh.rmse,
+        "{} vs {} m",
+        with.dbh.rmse,
+        without.dbh.rmse
+    );
+    assert!(with.height.rmse < 2.5, "height RMSE {} m", with.height.rmse);
 }
 
 #[test]
@@ -101,7 +154,7 @@ fn stems_hidden_at_breast_height_are_found_higher_up() {
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let eval = |inv: &Inventory| {
         let res = inventory(&cloud, inv, &NoProgress).unwrap();
-        let r = score(&res.trees, &truth, [0.0, 0.0]);
+        let r = score(&res.trees, &truth, [0.0, 0.0], 15.0);
         (res, r)
     };
     let (res, with) = eval(&Inventory::tls());

@@ -19,6 +19,10 @@ pub struct MlsParams {
     pub height_m: f64,
     /// Pitch of the spin axis towards the front (degrees): backpacks tilt to see the canopy.
     pub tilt_deg: f64,
+    /// Turns of the tilted sensor about the vertical per second (a rotating head, as the
+    /// handheld and backpack scanners of forest inventories have: GeoSLAM ZEB Horizon, Emesent
+    /// Hovermap); 0 keeps it fixed towards the front.
+    pub head_rotation_hz: f64,
     pub beams: usize,
     pub vfov_deg: f64,
     pub rotation_hz: f64,
@@ -43,6 +47,7 @@ impl Default for MlsParams {
             speed_mps: 1.0,
             height_m: 1.8,
             tilt_deg: 25.0,
+            head_rotation_hz: 0.0,
             beams: 16,
             vfov_deg: 30.0,
             rotation_hz: 10.0,
@@ -89,6 +94,7 @@ pub fn scan(scene: &Scene, p: &MlsParams, err: &PoseError, seed: u64) -> (Return
     let n_az = (360.0 / p.azimuth_step_deg).round() as usize;
     let tilt = p.tilt_deg.to_radians();
     let (st, ct) = tilt.sin_cos();
+    let head = std::f64::consts::TAU * p.head_rotation_hz;
     let pose_at = |t: f64| {
         let (x, y, yaw) = path.at(t);
         Pose {
@@ -107,7 +113,7 @@ pub fn scan(scene: &Scene, p: &MlsParams, err: &PoseError, seed: u64) -> (Return
                 let time = (rev as f64 + a as f64 / n_az as f64) / p.rotation_hz;
                 let truth = pose_at(time);
                 let est = err.apply(&truth);
-                let (sy, cy) = truth.yaw.sin_cos();
+                let (sy, cy) = (truth.yaw + head * time).sin_cos();
                 let dyaw = est.yaw - truth.yaw;
                 let (sd, cd) = dyaw.sin_cos();
                 let az = (a as f64 * p.azimuth_step_deg).to_radians();
