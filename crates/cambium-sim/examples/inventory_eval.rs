@@ -116,6 +116,32 @@ fn main() {
             d.note
         );
     }
+    if std::env::var("HDBG").is_ok() {
+        // Heights off by over 2 m: whose points are at the top of the tree's crown segment.
+        let ids = cloud
+            .extra("tree_id")
+            .map(|c| c.values.clone())
+            .unwrap_or_default();
+        for pr in &r.pairs {
+            let d = &res.trees[pr.detected];
+            let t = &g.trees[pr.reference];
+            let Some(h) = d.height_m else { continue };
+            if (h - t.height_m).abs() < 2.0 || ids.is_empty() {
+                continue;
+            }
+            let mut owners: std::collections::BTreeMap<u32, usize> = Default::default();
+            for i in 0..cloud.len() {
+                if res.tree_of[i] == d.tree_id && res.height_above_ground[i] >= h - 1.0 {
+                    *owners.entry(ids[i] as u32).or_default() += 1;
+                }
+            }
+            let stem: usize = (0..cloud.len()).filter(|&i| res.tree_of[i] == d.tree_id).count();
+            println!(
+                "height of tree {} ({:.1} m) taken as {h:.1} m ({}): top metre's points by true tree {owners:?}; segment {stem} points",
+                t.tree_id, t.height_m, d.height_source
+            );
+        }
+    }
     // The missed: how much of each stem the scan saw at breast height (class 20 = stem).
     let matched: std::collections::HashSet<usize> = r.pairs.iter().map(|p| p.reference).collect();
     let ids = cloud.extra("tree_id").map(|c| c.values.clone());
