@@ -140,6 +140,13 @@ fn bad_inventory_inputs_fail_clearly() {
         ));
     }
     std::fs::write(&bare, t).unwrap();
+    // A negative or NaN pass gap.
+    for gap in ["--pass-gap=-1", "--pass-gap=nan"] {
+        let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), gap]);
+        assert_ne!(code, 0);
+        assert!(err.contains("--pass-gap") && !err.contains("panicked"), "{err}");
+        assert!(!out.exists());
+    }
     let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), "-q"]);
     assert_eq!(code, 0, "{err}");
     let table = std::fs::read_to_string(&out).unwrap();

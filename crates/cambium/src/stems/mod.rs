@@ -86,10 +86,11 @@ pub struct Inventory {
     /// other stems from a single scan position), their DBH from the stem curve's line.
     #[serde(default)]
     pub hidden_base: bool,
-    /// When the points carry GPS times, each slice's circle keeps one radius but gives every
-    /// pass of the scanner its own centre (`fit::fit_circle_passes`), so that SLAM drift or a
-    /// registration error between passes does not widen the stem; a pass ends where a stem's
-    /// times jump by more than this (s). `None` fits one circle through all passes.
+    /// When the points carry GPS times, a stem's points are split into the scanner's passes and
+    /// each pass's offset (SLAM drift, or a registration error between scans) is measured across
+    /// the slices (`fit::fit_circle_passes`) and taken out before the slices' circles are fitted,
+    /// so that the offsets do not widen the stem; a pass ends where a stem's times jump by more
+    /// than this (s). `None` fits one circle through all passes.
     #[serde(default = "default_pass_gap")]
     pub pass_gap_s: Option<f64>,
 }
