@@ -186,40 +186,30 @@ pub fn horn_rotation(a: &[[f64; 3]], b: &[[f64; 3]], scale: bool) -> Option<(Mat
     Some((r, sc, t))
 }
 
-/// Solves the 6×6 system A x = b by Gaussian elimination with partial pivoting.
-pub fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    for c in 0..6 {
-        let p = (c..6).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
-        if a[p][c].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(c, p);
-        b.swap(c, p);
-        for r in c + 1..6 {
-            let f = a[r][c] / a[c][c];
-            for k in c..6 {
-                a[r][k] -= f * a[c][k];
-            }
-            b[r] -= f * b[c];
-        }
-    }
-    let mut x = [0.0; 6];
-    for r in (0..6).rev() {
-        let s: f64 = (r + 1..6).map(|k| a[r][k] * x[k]).sum();
-        x[r] = (b[r] - s) / a[r][r];
-    }
-    Some(x)
+/// Solves the 6×6 system A x = b by Gaussian elimination with partial pivoting; `None` when a
+/// pivot falls below 1e-12.
+pub fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> Option<[f64; 6]> {
+    let x = eliminate(a.concat(), b.to_vec(), 6, 1e-12)?;
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&x);
+    Some(out)
 }
 
 /// Solves the n×n system A x = b (A row-major) by Gaussian elimination with partial pivoting;
-/// `None` when A is singular.
-pub fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
+/// `None` when A is singular or the solution is not finite.
+pub fn solve_dense(a: Vec<f64>, b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
     if a.len() != n * n || b.len() != n {
         return None;
     }
+    eliminate(a, b, n, 1e-300).filter(|x| x.iter().all(|v| v.is_finite()))
+}
+
+/// Gaussian elimination with partial pivoting; `None` when a pivot's magnitude is below
+/// `min_pivot` (or NaN).
+fn eliminate(mut a: Vec<f64>, mut b: Vec<f64>, n: usize, min_pivot: f64) -> Option<Vec<f64>> {
     for c in 0..n {
         let p = (c..n).max_by(|&i, &j| a[i * n + c].abs().total_cmp(&a[j * n + c].abs()))?;
-        if !(a[p * n + c].abs() >= 1e-300) {
+        if !(a[p * n + c].abs() >= min_pivot) {
             return None;
         }
         if p != c {
@@ -244,7 +234,7 @@ pub fn solve_dense(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64
         let s: f64 = (r + 1..n).map(|k| a[r * n + k] * x[k]).sum();
         x[r] = (b[r] - s) / a[r * n + r];
     }
-    x.iter().all(|v| v.is_finite()).then_some(x)
+    Some(x)
 }
 
 /// Rotation matrix of the rotation vector `w` (axis × angle), by Rodrigues' formula.
