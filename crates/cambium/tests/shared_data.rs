@@ -397,3 +397,85 @@ fn uav_lidar_turned_and_moved_far_is_registered_onto_als() {
     assert!(ec < 0.3 && ei < 0.15, "{ec} {ei}");
     assert!(coarse.pairs > 2 * coarse.runner_up_pairs);
 }
+
+/// PRF025 (TreeMatching, Petawawa): the field tree map (plot frame, north up) and an MLS tree
+/// map of the same plot (UTM), as (x, y, DBH m) rows, and the plot centre in UTM.
+fn prf025(data: &Path) -> (Vec<[f64; 3]>, Vec<[f64; 3]>, [f64; 2]) {
+    let read = |name: &str, cols: [&str; 3], dbh_scale: f64| {
+        let mut r = csv::Reader::from_path(data.join("prf025").join(name)).unwrap();
+        let h = r.headers().unwrap().clone();
+        let c: Vec<usize> = cols
+            .iter()
+            .map(|n| h.iter().position(|x| x == *n).unwrap())
+            .collect();
+        let e = (
+            h.iter().position(|x| x == "Easting"),
+            h.iter().position(|x| x == "Northing"),
+        );
+        let mut centre = [f64::NAN; 2];
+        let mut rows = Vec::new();
+        for rec in r.records() {
+            let rec = rec.unwrap();
+            let v = |k: usize| rec[k].parse::<f64>().unwrap();
+            rows.push([v(c[0]), v(c[1]), v(c[2]) * dbh_scale]);
+            if let (Some(a), Some(b)) = e {
+                centre = [v(a), v(b)];
+            }
+        }
+        (rows, centre)
+    };
+    let (field, centre) = read("PRF025_Field.csv", ["Field_X", "Field_Y", "DBH"], 0.01);
+    let (mls, _) = read("PRF025_Lidar.csv", ["X", "Y", "DBH"], 1.0);
+    (field, mls, centre)
+}
+
+#[test]
+fn field_map_of_prf025_is_located_on_its_mls_map() {
+    // A real pair of stem maps: 62 field-measured trees (plot frame, turned here by an unknown
+    // heading) against 93 trees from an MLS cloud in UTM; the dataset's authors place the
+    // plot centre from the field azimuths taken as grid north. The default matcher, with no
+    // prior and with a 30 m one, must place it within a metre and recover the turn (the field
+    // azimuths and UTM grid north differ by a few degrees).
+    use cambium::locate::{locate, GlobalMap, LocateMethod, Prior, Stem};
+    let Some(data) = shared() else { return };
+    let (field, mls, centre) = prf025(&data);
+    assert_eq!((field.len(), mls.len()), (62, 93));
+    let stem = |r: &[f64; 3]| Stem {
+        x: r[0],
+        y: r[1],
+        dbh_m: Some(r[2]),
+        height_m: None,
+    };
+    let g = GlobalMap::new(mls.iter().map(stem).collect());
+    for turn in [0.0f64, 37.0, 123.0, 250.0] {
+        let (s, c) = (-turn.to_radians()).sin_cos();
+        let local: Vec<Stem> = field
+            .iter()
+            .map(|r| stem(&[c * r[0] - s * r[1], s * r[0] + c * r[1], r[2]]))
+            .collect();
+        let prior = Prior {
+            x: centre[0] + 6.0,
+            y: centre[1] - 5.0,
+            radius_m: 30.0,
+            heading_deg: None,
+            heading_tol_deg: 0.0,
+        };
+        for p in [None, Some(&prior)] {
+            let sol = locate(&local, &g, p, &LocateMethod::default());
+            let err = (sol.x - centre[0]).hypot(sol.y - centre[1]);
+            let dh = (sol.heading_deg - turn + 180.0).rem_euclid(360.0) - 180.0;
+            eprintln!(
+                "PRF025 turned {turn}°, prior {}: {} error {err:.2} m, heading {:+.1}° off, {} matched, rmse {:.2} m",
+                p.is_some(),
+                sol.status,
+                dh,
+                sol.matched,
+                sol.rmse_m
+            );
+            assert!(
+                sol.is_ok() && err < 1.0 && dh.abs() < 6.0 && sol.matched >= 50,
+                "{sol:?}"
+            );
+        }
+    }
+}
