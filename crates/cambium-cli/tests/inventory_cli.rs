@@ -140,11 +140,17 @@ fn bad_inventory_inputs_fail_clearly() {
         ));
     }
     std::fs::write(&bare, t).unwrap();
-    // A negative or NaN pass gap.
-    for gap in ["--pass-gap=-1", "--pass-gap=nan"] {
+    // A negative or NaN pass gap, a scan position that is not x,y,z.
+    for gap in [
+        "--pass-gap=-1",
+        "--pass-gap=nan",
+        "--scanner=1,2",
+        "--scanner=1,2,nan",
+    ] {
         let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), gap]);
         assert_ne!(code, 0);
-        assert!(err.contains("--pass-gap") && !err.contains("panicked"), "{err}");
+        let flag = gap.split('=').next().unwrap();
+        assert!(err.contains(flag) && !err.contains("panicked"), "{err}");
         assert!(!out.exists());
     }
     let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), "-q"]);

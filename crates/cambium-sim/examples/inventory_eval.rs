@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
-//! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m).
+//! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -21,6 +21,7 @@ fn main() {
         plot_size_m: env("PLOT", 30.0),
         buffer_m: 5.0,
         density_per_ha: env("DENSITY", 400.0),
+        crown_k: env("CROWN_K", ForestParams::default().crown_k),
         ..ForestParams::default()
     };
     let g = forest::generate(&p, seed);
@@ -46,6 +47,16 @@ fn main() {
             let (r, _, _) = mls::scan(&g.scene, &mp, &err, seed);
             (r.into_cloud([0.0; 3]), Inventory::mls())
         }
+        "uls" => {
+            use cambium_sim::sensor::als::{self, AlsParams};
+            let h = g.plot_half + p.buffer_m;
+            let ap = AlsParams {
+                pulse_density_per_m2: env("PULSES", AlsParams::uls().pulse_density_per_m2),
+                ..AlsParams::uls()
+            };
+            let r = als::scan(&g.scene, &ap, [-h, -h], [h, h], seed);
+            (r.into_cloud([0.0; 3]), Inventory::uls())
+        }
         _ => {
             let s = tls::scan(
                 &g.scene,
@@ -55,7 +66,10 @@ fn main() {
                 },
                 seed,
             );
-            (s.into_cloud([0.0; 3]), Inventory::tls())
+            (
+                s.into_cloud([env("OX", 0.0), env("OY", 0.0), env("OZ", 0.0)]),
+                Inventory::tls(),
+            )
         }
     };
     let mut params = params;
@@ -78,7 +92,16 @@ fn main() {
             }
         }
     }
+    if std::env::var("TRUE_SCANNER").is_ok() && sensor == "tls" {
+        params.scanners = Some(vec![[0.0, 0.0, g.scene.terrain.height(0.0, 0.0) + 1.5]]);
+    }
     let res = inventory(&cloud, &params, &NoProgress).unwrap();
+    for sp in &res.scanners {
+        eprintln!(
+            "scan position (tops' visibility): {:.2}, {:.2}, {:.2}",
+            sp[0], sp[1], sp[2]
+        );
+    }
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let found: Vec<TreeRow> = res.trees.iter().map(|t| t.row()).collect();
     let half = 0.5 * p.plot_size_m;

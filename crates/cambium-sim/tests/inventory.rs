@@ -66,6 +66,41 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
     for t in &res.trees {
         assert!(t.dbh_m.is_some() || !t.note.is_empty());
     }
+    // Heights: the scan position, found from the ground returns, tells the tops in open sight
+    // from crowns cut short by foliage in front; hidden ones are lower bounds, and below the
+    // stand's height–diameter curve they take it. Without that test (`scanners: Some(vec![])`)
+    // the crowns' shapes decide, and many cut-short crowns pass for seen tops.
+    let blind = inventory(
+        &cloud,
+        &Inventory {
+            scanners: Some(Vec::new()),
+            ..Inventory::tls()
+        },
+        &NoProgress,
+    )
+    .unwrap();
+    let rb = score(&blind.trees, &truth, [450_000.0, 5_300_000.0], 15.0);
+    let seen_rmse = |res: &cambium::stems::InventoryResult, r: &cambium::eval::Report| {
+        let e: Vec<f64> = r
+            .pairs
+            .iter()
+            .filter(|q| res.trees[q.detected].top_seen)
+            .map(|q| res.trees[q.detected].height_m.unwrap() - truth[q.reference].height_m.unwrap())
+            .collect();
+        (
+            (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt(),
+            e.len(),
+        )
+    };
+    let (s_with, n_with) = seen_rmse(&res, &r);
+    let (s_without, n_without) = seen_rmse(&blind, &rb);
+    eprintln!(
+        "height RMSE {:.2} m ({n_with} tops seen, RMSE {s_with:.2} m); without the scan position {:.2} m ({n_without} seen, {s_without:.2} m)",
+        r.height.rmse, rb.height.rmse
+    );
+    // Measured: 1.63 m against 2.02 m; the seen tops 1.02 m (6) against 2.14 m (20).
+    assert!(r.height.rmse < 2.0 && r.height.rmse < 0.9 * rb.height.rmse);
+    assert!(s_with < 1.3 && s_with < 0.6 * s_without && n_with >= 5);
 }
 
 /// A 20 m plot walked with a rotating-head scanner (a handheld or backpack MLS: VLP-16-like,

@@ -56,6 +56,11 @@ pub struct Args {
     /// 0 fits one circle through all passes.
     #[arg(long, default_value_t = 2.0)]
     pub pass_gap: f64,
+    /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top
+    /// counts as seen only where the scanner saw open space above it. By default a single
+    /// scan's position is found from its ground returns; `none` turns the test off.
+    #[arg(long, allow_hyphen_values = true)]
+    pub scanner: Vec<String>,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.
     #[arg(long)]
     pub write_cloud: Option<PathBuf>,
@@ -98,6 +103,22 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
             bail!("--band: expected 0 ≤ lo < hi < 10 m, got {lo},{hi}");
         }
         p.band = (lo, hi);
+    }
+    if a.scanner.iter().any(|s| s == "none") {
+        p.scanners = Some(Vec::new());
+    } else if !a.scanner.is_empty() {
+        let mut v = Vec::new();
+        for s in &a.scanner {
+            let c: Vec<f64> = s
+                .split(',')
+                .map(|t| t.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .ok()
+                .filter(|c: &Vec<f64>| c.len() == 3 && c.iter().all(|x| x.is_finite()))
+                .ok_or_else(|| anyhow::anyhow!("--scanner: expected x,y,z (or none), got '{s}'"))?;
+            v.push([c[0], c[1], c[2]]);
+        }
+        p.scanners = Some(v);
     }
     if let Some(e) = a.eps {
         if !(e > 0.0 && e < 2.0) {
@@ -172,6 +193,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
                 "trees_with_height": with_h,
                 "candidates": res.candidates,
                 "eps_m": res.eps_used,
+                "scan_positions": res.scanners,
                 "seconds": secs,
                 "seconds_reading": t_read,
             })

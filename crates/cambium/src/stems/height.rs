@@ -271,24 +271,38 @@ pub fn heights_from_treetops(
 /// tree takes the curve's height, marked as modelled — as an inventory predicts the heights of
 /// trees it could not measure from its height–diameter model. With fewer than 8 reliable trees,
 /// the treetop wins over the graph and nothing is modelled.
-pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
-    let reliable: Vec<(f64, f64)> = heights
+///
+/// `in_sight(k, h)` says whether the scanner saw the space above tree k's top at height h
+/// (`None` when no scan position is known): then it, not the shape of the crown's top, decides
+/// whether the top was seen, and a tree whose top was not in sight is not reliable.
+pub fn settle_with_stand_curve(
+    heights: &mut Heights,
+    dbh: &[Option<f64>],
+    in_sight: &dyn Fn(usize, f64) -> Option<bool>,
+) {
+    for (k, t) in heights.trees.iter_mut().enumerate() {
+        if let Some(seen) = t.height.and_then(|h| in_sight(k, h)) {
+            t.top_seen = seen;
+        }
+    }
+    // Trees whose two answers agree, as (ln DBH, height, top not in sight).
+    let reliable: Vec<(f64, f64, bool)> = heights
         .trees
         .iter()
+        .enumerate()
         .zip(dbh)
-        .filter_map(|(t, d)| match (t.from_crown, t.from_top, d) {
-            (Some(a), Some(b), Some(d)) if (a - b).abs() <= 1.5 && *d > 0.0 => Some((d.ln(), b)),
+        .filter_map(|((k, t), d)| match (t.from_crown, t.from_top, d) {
+            (Some(a), Some(b), Some(d)) if (a - b).abs() <= 1.5 && *d > 0.0 => {
+                Some((d.ln(), b, in_sight(k, b) == Some(false)))
+            }
             _ => None,
         })
         .collect();
     if reliable.len() < 8 {
         return;
     }
-    let (xs, ys): (Vec<f64>, Vec<f64>) = reliable.iter().copied().unzip();
-    let (a, b, _) = super::curve::robust_line(&xs, &ys);
-    let res: Vec<f64> = xs.iter().zip(&ys).map(|(x, y)| (y - a - b * x).abs()).collect();
-    let sd = (1.4826 * super::curve::median(res)).max(0.5);
-    for (t, d) in heights.trees.iter_mut().zip(dbh) {
+    let (a, b, sd) = stand_curve(&reliable);
+    for (k, (t, d)) in heights.trees.iter_mut().zip(dbh).enumerate() {
         let Some(d) = d.filter(|d| *d > 0.0) else { continue };
         let pred = a + b * d.ln();
         let cands: Vec<f64> = [t.from_top, t.from_crown].into_iter().flatten().collect();
@@ -301,7 +315,7 @@ pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
         };
         if cands.len() == 2 && (cands[0] - cands[1]).abs() > 1.5 {
             t.height = Some(best);
-            t.top_seen = t.from_top == Some(best);
+            t.top_seen = in_sight(k, best).unwrap_or(t.from_top == Some(best));
         }
         let measured = t.height.unwrap_or(best);
         if (measured - pred).abs() > 3.0 * sd {
@@ -318,6 +332,42 @@ pub fn settle_with_stand_curve(heights: &mut Heights, dbh: &[Option<f64>]) {
     }
 }
 
+/// H = a + b ln(DBH) through (ln DBH, height, censored) rows, and the robust sd of the
+/// uncensored rows' residuals. A censored height (top not in sight) is a lower bound: one below
+/// the curve says nothing against it, one above says the curve is too low there. So, with at
+/// least three uncensored rows, the curve is the robust line through them and the bounds above
+/// it, refitted until that set settles (a censored regression in the limit of exact heights);
+/// else the bounds of hidden tops would pull the curve down. Fewer: the robust line of all.
+fn stand_curve(rows: &[(f64, f64, bool)]) -> (f64, f64, f64) {
+    let line = |keep: &dyn Fn(&(f64, f64, bool)) -> bool| {
+        let (xs, ys): (Vec<f64>, Vec<f64>) = rows.iter().filter(|r| keep(r)).map(|r| (r.0, r.1)).unzip();
+        super::curve::robust_line(&xs, &ys)
+    };
+    let mut fit = line(&|_| true);
+    let exact = rows.iter().filter(|r| !r.2).count();
+    if exact >= 3 {
+        fit = line(&|r| !r.2);
+        let mut kept: Option<Vec<bool>> = None;
+        for _ in 0..20 {
+            let (a0, b0, _) = fit;
+            let keep = |r: &(f64, f64, bool)| !r.2 || r.1 > a0 + b0 * r.0;
+            let next: Vec<bool> = rows.iter().map(keep).collect();
+            if kept.as_ref() == Some(&next) {
+                break;
+            }
+            fit = line(&keep);
+            kept = Some(next);
+        }
+    }
+    let (a, b, _) = fit;
+    let res: Vec<f64> = rows
+        .iter()
+        .filter(|r| exact < 3 || !r.2)
+        .map(|r| (r.1 - a - b * r.0).abs())
+        .collect();
+    (a, b, (1.4826 * super::curve::median(res)).max(0.5))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -330,6 +380,52 @@ mod tests {
             from_top: top,
             note: None,
             modelled: false,
+        }
+    }
+
+    #[test]
+    fn hidden_tops_are_lower_bounds_that_do_not_pull_the_stand_curve_down() {
+        // H = 5 + 6 ln(100 D): the six thin trees' tops in sight, the six thick ones' hidden
+        // 4 m below their tops. An ordinary fit bends down to the hidden ones; the censored
+        // fit stays on the curve.
+        let curve = |d: f64| 5.0 + 6.0 * (100.0 * d).ln();
+        let rows: Vec<(f64, f64, bool)> = (0..12)
+            .map(|k| {
+                let d = 0.12 + 0.03 * k as f64;
+                let hidden = k >= 6;
+                (d.ln(), curve(d) - if hidden { 4.0 } else { 0.0 }, hidden)
+            })
+            .collect();
+        let (a, b, sd) = stand_curve(&rows);
+        for d in [0.15f64, 0.3, 0.45] {
+            assert!(
+                (a + b * d.ln() - curve(d)).abs() < 0.3,
+                "at {d}: {} vs {}",
+                a + b * d.ln(),
+                curve(d)
+            );
+        }
+        assert!(sd <= 0.5 + 1e-9);
+        let plain: Vec<(f64, f64, bool)> = rows.iter().map(|r| (r.0, r.1, false)).collect();
+        let (a0, b0, _) = stand_curve(&plain);
+        assert!(a0 + b0 * 0.45f64.ln() < curve(0.45) - 1.5);
+        // A tree whose top was not in sight gets no "seen" flag however its crown ends, and
+        // its lower bound below the curve gives way to the curve.
+        let dbh: Vec<Option<f64>> = (0..12).map(|k| Some(0.12 + 0.03 * k as f64)).collect();
+        let trees: Vec<TreeHeight> = rows
+            .iter()
+            .map(|r| measured(r.1 + 0.2, Some(r.1), true))
+            .collect();
+        let mut h = Heights {
+            trees,
+            point_tree: Vec::new(),
+        };
+        settle_with_stand_curve(&mut h, &dbh, &|k, _| Some(k < 6));
+        for (k, t) in h.trees.iter().enumerate() {
+            let d = dbh[k].unwrap();
+            assert_eq!(t.top_seen, k < 6);
+            assert!((t.height.unwrap() - curve(d)).abs() < 0.5, "tree {k}: {t:?}");
+            assert_eq!(t.modelled, k >= 6);
         }
     }
 
@@ -359,7 +455,7 @@ mod tests {
             trees,
             point_tree: Vec::new(),
         };
-        settle_with_stand_curve(&mut h, &dbh);
+        settle_with_stand_curve(&mut h, &dbh, &|_, _| None);
         for t in &h.trees[..10] {
             assert!(!t.modelled);
         }

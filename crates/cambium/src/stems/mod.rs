@@ -14,6 +14,7 @@
 pub mod curve;
 pub mod detect;
 pub mod height;
+pub mod visibility;
 
 use crate::cloud::PointCloud;
 use crate::index::KdTree;
@@ -93,7 +94,16 @@ pub struct Inventory {
     /// than this (s). `None` fits one circle through all passes.
     #[serde(default = "default_pass_gap")]
     pub pass_gap_s: Option<f64>,
+    /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
+    /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
+    /// `Platform::Tls`, a single scan's position is found from its ground returns and its
+    /// stems' one-sided arcs; none for the other platforms. `Some(vec![])`: none.
+    #[serde(default)]
+    pub scanners: Option<Vec<[f64; 3]>>,
 }
+
+/// A TLS tripod's usual height above the ground (m), for a scan position found from the cloud.
+const TRIPOD_HEIGHT_M: f64 = 1.5;
 
 fn default_min_curve() -> (usize, f64) {
     (4, 0.7)
@@ -130,6 +140,7 @@ impl Inventory {
             caliper: true,
             hidden_base: true,
             pass_gap_s: default_pass_gap(),
+            scanners: None,
         }
     }
 
@@ -273,6 +284,8 @@ pub struct InventoryResult {
     pub height_above_ground: Vec<f64>,
     pub eps_used: f64,
     pub candidates: usize,
+    /// The scan positions that judged whether tops were in sight (given, or found).
+    pub scanners: Vec<[f64; 3]>,
 }
 
 /// A plot to clip the result to.
@@ -317,6 +330,37 @@ fn hidden_base_settings(p: &Inventory) -> Inventory {
         min_curve: (p.min_curve.0.max(6), p.min_curve.1.max(1.5)),
         ..p.clone()
     }
+}
+
+/// Each stem's centre (local frame) and the direction to the mean of its hits about its axis:
+/// the side a single scanner lit. Stems hit all around (no clear side) are left out.
+fn lit_sides(
+    cloud: &PointCloud,
+    hag: &[f64],
+    origin: [f64; 2],
+    stems: &[curve::Stem],
+) -> Vec<visibility::LitSide> {
+    stems
+        .iter()
+        .filter_map(|s| {
+            let (mut sx, mut sy) = (0.0, 0.0);
+            for &i in &s.points {
+                let dh = hag[i] - 1.3;
+                let dx = cloud.x[i] - origin[0] - s.x - s.slope_x * dh;
+                let dy = cloud.y[i] - origin[1] - s.y - s.slope_y * dh;
+                let n = dx.hypot(dy);
+                if n > 1e-9 {
+                    sx += dx / n;
+                    sy += dy / n;
+                }
+            }
+            let len = sx.hypot(sy);
+            (s.points.len() >= 10 && len / s.points.len() as f64 >= 0.45).then(|| visibility::LitSide {
+                centre: [s.x, s.y],
+                toward: [sx / len, sy / len],
+            })
+        })
+        .collect()
 }
 
 /// Runs the whole inventory on a raw (unclassified) cloud.
@@ -413,7 +457,37 @@ pub fn inventory(
     let mut heights = height::segment(cloud, &hag, &ground, &stem_of, &axes, origin, p.height_voxel);
     height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
     let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
-    height::settle_with_stand_curve(&mut heights, &dbhs);
+    // Where the scanner stood, when known (given, or found for a single terrestrial scan): it
+    // tells a top in open sight from a crown cut short by foliage in front.
+    let scanners = match &p.scanners {
+        Some(s) => s.clone(),
+        None if p.platform == Platform::Tls => {
+            let lit = lit_sides(cloud, &hag, origin, &stems);
+            visibility::single_scan_position(&lit)
+                .map(|s| {
+                    let (x, y) = (s[0] + origin[0], s[1] + origin[1]);
+                    let z = tin.as_ref().map_or(0.0, |t| t.height(x, y));
+                    vec![[x, y, z + TRIPOD_HEIGHT_M]]
+                })
+                .unwrap_or_default()
+        }
+        None => Vec::new(),
+    };
+    let views = (!scanners.is_empty()).then(|| visibility::Viewpoints::build(cloud, &scanners));
+    if !scanners.is_empty() {
+        tracing::info!(?scanners, "scan positions for the treetops' visibility");
+    }
+    let in_sight = |k: usize, h: f64| {
+        let v = views.as_ref()?;
+        let a = &axes[k];
+        let (x, y) = (
+            origin[0] + a.x + a.slope_x * (h - 1.3),
+            origin[1] + a.y + a.slope_y * (h - 1.3),
+        );
+        let z = h + tin.as_ref().map_or(0.0, |t| t.height(x, y));
+        Some(v.sees_above([x, y, z]))
+    };
+    height::settle_with_stand_curve(&mut heights, &dbhs, &in_sight);
     if p.min_curve.1 == 0.0 {
         // A slice has no crowns: no heights.
         for h in &mut heights.trees {
@@ -476,6 +550,7 @@ pub fn inventory(
         height_above_ground: hag,
         eps_used: det.eps,
         candidates: det.candidates.len(),
+        scanners,
     })
 }
 

@@ -1,0 +1,246 @@
+//! Could a scanner standing still (TLS) have seen the space above a tree's highest point?
+//!
+//! A terrestrial scanner records, in each direction, the first surface its beam meets. So the
+//! cloud itself tells, direction by direction, how far the scanner saw: a return nearer than a
+//! place means the place was hidden; a return beyond it, or none at all (the beam went to the
+//! sky), means the place was seen — and, holding no point, was empty. A crown top with open,
+//! seen space above it is the tree's top; one with hidden space above may be a lower bound
+//! (the upper crown behind nearer foliage).
+
+use crate::cloud::PointCloud;
+
+/// Angular cell of the range maps (degrees): a few beam steps of a TLS scan (0.02–0.1°), so that
+/// a cell holds returns even at the plot's edge.
+const CELL_DEG: f64 = 0.2;
+/// A return counts as nearer than a place when it is this much nearer (m): the foliage around
+/// the place itself does not hide it.
+const MARGIN_M: f64 = 0.5;
+
+/// Per scan position, the nearest return in each direction (azimuth × elevation cells).
+pub struct Viewpoints {
+    maps: Vec<RangeMap>,
+}
+
+struct RangeMap {
+    origin: [f64; 3],
+    n_az: usize,
+    n_el: usize,
+    near: Vec<f32>,
+}
+
+impl RangeMap {
+    fn cell(&self, d: [f64; 3]) -> Option<(usize, usize, f64)> {
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        if !(r > 1e-6) {
+            return None;
+        }
+        let az = d[1].atan2(d[0]).to_degrees().rem_euclid(360.0);
+        let el = (d[2] / r).clamp(-1.0, 1.0).asin().to_degrees() + 90.0;
+        let a = ((az / CELL_DEG) as usize).min(self.n_az - 1);
+        let e = ((el / CELL_DEG) as usize).min(self.n_el - 1);
+        Some((a, e, r))
+    }
+}
+
+impl Viewpoints {
+    /// Range maps of `cloud` (all its points: ground, stems and crowns block beams alike) seen
+    /// from each scan position (same CRS as the cloud).
+    pub fn build(cloud: &PointCloud, scanners: &[[f64; 3]]) -> Viewpoints {
+        let n_az = (360.0 / CELL_DEG).round() as usize;
+        let n_el = (180.0 / CELL_DEG).round() as usize + 1;
+        let maps = scanners
+            .iter()
+            .map(|&o| {
+                let mut m = RangeMap {
+                    origin: o,
+                    n_az,
+                    n_el,
+                    near: vec![f32::INFINITY; n_az * n_el],
+                };
+                for i in 0..cloud.len() {
+                    let d = [cloud.x[i] - o[0], cloud.y[i] - o[1], cloud.z[i] - o[2]];
+                    if let Some((a, e, r)) = m.cell(d) {
+                        let k = e * n_az + a;
+                        m.near[k] = m.near[k].min(r as f32);
+                    }
+                }
+                m
+            })
+            .collect();
+        Viewpoints { maps }
+    }
+
+    /// Was `p` (same CRS) in sight of some scanner: in most of the cells around its direction,
+    /// no return nearer than it?
+    pub fn sees(&self, p: [f64; 3]) -> bool {
+        self.maps.iter().any(|m| {
+            let d = [p[0] - m.origin[0], p[1] - m.origin[1], p[2] - m.origin[2]];
+            let Some((a, e, r)) = m.cell(d) else {
+                return false;
+            };
+            let (mut open, mut all) = (0, 0);
+            for de in -1i64..=1 {
+                let ee = e as i64 + de;
+                if ee < 0 || ee >= m.n_el as i64 {
+                    continue;
+                }
+                for da in -1i64..=1 {
+                    let aa = (a as i64 + da).rem_euclid(m.n_az as i64) as usize;
+                    all += 1;
+                    if f64::from(m.near[ee as usize * m.n_az + aa]) >= r - MARGIN_M {
+                        open += 1;
+                    }
+                }
+            }
+            2 * open > all
+        })
+    }
+
+    /// Was the space above a crown top at `top` (x, y, elevation) seen: at least two of the
+    /// places 1, 2 and 3 m above it in sight?
+    pub fn sees_above(&self, top: [f64; 3]) -> bool {
+        [1.0, 2.0, 3.0]
+            .iter()
+            .filter(|dz| self.sees([top[0], top[1], top[2] + *dz]))
+            .count()
+            >= 2
+    }
+}
+
+/// A stem as one scan position sees it: its centre and the unit direction from the centre to
+/// the mean of its hits (the lit side faces the scanner).
+#[derive(Clone, Copy, Debug)]
+pub struct LitSide {
+    pub centre: [f64; 2],
+    pub toward: [f64; 2],
+}
+
+/// The position (x, y) of a single terrestrial scan: the point the stems' lit sides face, by
+/// least squares over the lines from each stem's centre along its `toward` direction (weights
+/// re-set from the distances to the lines, so a stem seen around its whole girth does not drag
+/// the answer). `None` unless at least five stems face it: their directions within 15° of it
+/// (median) and nine in ten with the scanner on their lit side — a cloud merged from several
+/// scans, or a mobile scanner's, has stems lit from every side.
+pub fn single_scan_position(stems: &[LitSide]) -> Option<[f64; 2]> {
+    if stems.len() < 5 {
+        return None;
+    }
+    let mut w = vec![1.0; stems.len()];
+    let mut s = [0.0; 2];
+    for _ in 0..10 {
+        // Σ w (I − u uᵀ) s = Σ w (I − u uᵀ) c
+        let (mut a, mut b) = ([0.0; 3], [0.0; 2]);
+        for (l, wi) in stems.iter().zip(&w) {
+            let u = l.toward;
+            let m = [1.0 - u[0] * u[0], -u[0] * u[1], 1.0 - u[1] * u[1]];
+            a[0] += wi * m[0];
+            a[1] += wi * m[1];
+            a[2] += wi * m[2];
+            b[0] += wi * (m[0] * l.centre[0] + m[1] * l.centre[1]);
+            b[1] += wi * (m[1] * l.centre[0] + m[2] * l.centre[1]);
+        }
+        let det = a[0] * a[2] - a[1] * a[1];
+        if !(det.abs() > 1e-9 * (a[0] + a[2]).powi(2)) {
+            return None;
+        }
+        s = [
+            (a[2] * b[0] - a[1] * b[1]) / det,
+            (a[0] * b[1] - a[1] * b[0]) / det,
+        ];
+        for (l, wi) in stems.iter().zip(w.iter_mut()) {
+            let d = [s[0] - l.centre[0], s[1] - l.centre[1]];
+            let off = (d[0] * l.toward[1] - d[1] * l.toward[0]).abs();
+            *wi = 1.0 / (1.0 + off * off);
+        }
+    }
+    let mut angles: Vec<f64> = Vec::new();
+    let mut in_front = 0;
+    for l in stems {
+        let d = [s[0] - l.centre[0], s[1] - l.centre[1]];
+        let n = d[0].hypot(d[1]);
+        if n < 1e-6 {
+            continue;
+        }
+        let cos = (d[0] * l.toward[0] + d[1] * l.toward[1]) / n;
+        in_front += usize::from(cos > 0.0);
+        angles.push(cos.clamp(-1.0, 1.0).acos().to_degrees());
+    }
+    let k = angles.len() / 2;
+    let median = *angles.select_nth_unstable_by(k, f64::total_cmp).1;
+    (median <= 15.0 && 10 * in_front >= 9 * stems.len()).then_some(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(pts: &[[f64; 3]]) -> PointCloud {
+        let mut c = PointCloud::default();
+        for p in pts {
+            c.x.push(p[0]);
+            c.y.push(p[1]);
+            c.z.push(p[2]);
+        }
+        c
+    }
+
+    #[test]
+    fn a_wall_hides_what_stands_behind_it_and_the_sky_is_open() {
+        // A wall of returns 5 m east of a scanner at the origin, from 0 to 4 m up, sampled every
+        // 0.1° or so as a scan would.
+        let mut pts = Vec::new();
+        for j in 0..1000 {
+            for k in 0..400 {
+                pts.push([5.0, -5.0 + 0.01 * j as f64, 0.01 * k as f64]);
+            }
+        }
+        let v = Viewpoints::build(&cloud(&pts), &[[0.0, 0.0, 1.5]]);
+        assert!(!v.sees([10.0, 0.0, 2.0]), "behind the wall");
+        assert!(v.sees([4.0, 0.0, 2.0]), "in front of the wall");
+        assert!(
+            v.sees([10.0, 0.0, 12.0]),
+            "above the wall: no return there, open sky"
+        );
+        assert!(
+            v.sees([-10.0, 0.0, 2.0]),
+            "behind the scanner: nothing in the way"
+        );
+        assert!(!v.sees_above([10.0, 0.0, 0.0]));
+        assert!(v.sees_above([10.0, 0.0, 10.0]));
+        // A second scanner west of the wall sees behind it.
+        let v2 = Viewpoints::build(&cloud(&pts), &[[0.0, 0.0, 1.5], [20.0, 0.0, 1.5]]);
+        assert!(v2.sees([10.0, 0.0, 2.0]));
+    }
+
+    #[test]
+    fn one_scan_is_where_the_stems_lit_sides_face_and_two_are_not() {
+        // Stems on a ring around a scanner at (3, -2), their lit sides facing it give or take a
+        // few degrees; one stem seen from the wrong side.
+        let scan = [3.0, -2.0];
+        let mut stems: Vec<LitSide> = (0..20)
+            .map(|k| {
+                let a = k as f64 * 0.9;
+                let r = 4.0 + (k % 5) as f64 * 3.0;
+                let c = [scan[0] + r * a.cos(), scan[1] + r * a.sin()];
+                let err = ((k * 7) % 11) as f64 - 5.0;
+                let t = (a + std::f64::consts::PI + err.to_radians()).sin_cos();
+                LitSide {
+                    centre: c,
+                    toward: [t.1, t.0],
+                }
+            })
+            .collect();
+        stems[3].toward = [-stems[3].toward[0], -stems[3].toward[1]];
+        let s = single_scan_position(&stems).unwrap();
+        assert!((s[0] - scan[0]).hypot(s[1] - scan[1]) < 0.3, "{s:?}");
+        // A second scan at (-20, 10) lights half the stems from its side.
+        for (k, l) in stems.iter_mut().enumerate().filter(|(k, _)| k % 2 == 0) {
+            let _ = k;
+            let d = [-20.0 - l.centre[0], 10.0 - l.centre[1]];
+            let n = d[0].hypot(d[1]);
+            l.toward = [d[0] / n, d[1] / n];
+        }
+        assert!(single_scan_position(&stems).is_none());
+        assert!(single_scan_position(&stems[..4]).is_none());
+    }
+}
