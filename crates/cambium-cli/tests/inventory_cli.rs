@@ -43,6 +43,22 @@ fn simulate_inventory_eval_round() {
     assert_eq!(code, 0, "{err}");
     let j: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(j["trees"].as_u64().unwrap() >= 5, "{out}");
+    // One scan from the plot's centre: its position found where the stems' lit sides face.
+    let sp = j["scan_positions"].as_array().unwrap();
+    assert_eq!(sp.len(), 1, "{out}");
+    let (code, out2, err) = cambium(&[
+        "inventory",
+        s(&laz),
+        "-o",
+        s(&trees),
+        "--scanner",
+        "none",
+        "--json",
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j2: serde_json::Value = serde_json::from_str(&out2).unwrap();
+    assert!(j2["scan_positions"].as_array().unwrap().is_empty(), "{out2}");
     let head = std::fs::read_to_string(&trees).unwrap();
     assert!(head.starts_with("tree_id,x,y,z,dbh_m,height_m,"), "{head}");
     let plots = d.path().join("plots");

@@ -66,7 +66,7 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
     for t in &res.trees {
         assert!(t.dbh_m.is_some() || !t.note.is_empty());
     }
-    // Heights: the scan position, found from the ground returns, tells the tops in open sight
+    // Heights: the scan position, found where the stems' lit sides face, tells the tops in open sight
     // from crowns cut short by foliage in front; hidden ones are lower bounds, and below the
     // stand's height–diameter curve they take it. Without that test (`scanners: Some(vec![])`)
     // the crowns' shapes decide, and many cut-short crowns pass for seen tops.

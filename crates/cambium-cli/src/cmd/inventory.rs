@@ -58,7 +58,7 @@ pub struct Args {
     pub pass_gap: f64,
     /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top
     /// counts as seen only where the scanner saw open space above it. By default a single
-    /// scan's position is found from its ground returns; `none` turns the test off.
+    /// scan's position is found where its stems' lit sides face; `none` turns the test off.
     #[arg(long, allow_hyphen_values = true)]
     pub scanner: Vec<String>,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.

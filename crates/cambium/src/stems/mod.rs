@@ -96,8 +96,8 @@ pub struct Inventory {
     pub pass_gap_s: Option<f64>,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
-    /// `Platform::Tls`, a single scan's position is found from its ground returns and its
-    /// stems' one-sided arcs; none for the other platforms. `Some(vec![])`: none.
+    /// `Platform::Tls`, a single scan's position is found where its stems' lit sides face
+    /// (`visibility::single_scan_position`); none for the other platforms. `Some(vec![])`: none.
     #[serde(default)]
     pub scanners: Option<Vec<[f64; 3]>>,
 }
