@@ -4,7 +4,8 @@
 //! along the graph of voxels (multi-source Dijkstra over neighbours up to two voxels apart, a
 //! jump over an empty voxel costing extra, so occlusion gaps are bridged). A tree's height is its highest
 //! voxel with at least two points (one stray point is not a top); the top counts as seen when
-//! three or more of the tree's voxels lie within a metre of it.
+//! three or more of the tree's voxels lie within a metre of it — or, when the scan position is
+//! known, when the scanner saw open space above it (`super::visibility`).
 
 use crate::cloud::PointCloud;
 use crate::index::FxHashMap;
@@ -274,7 +275,8 @@ pub fn heights_from_treetops(
 ///
 /// `in_sight(k, h)` says whether the scanner saw the space above tree k's top at height h
 /// (`None` when no scan position is known): then it, not the shape of the crown's top, decides
-/// whether the top was seen, and a tree whose top was not in sight is not reliable.
+/// whether the top was seen, and the height of a top not in sight counts as a lower bound in
+/// the stand curve. A modelled height has no seen top.
 pub fn settle_with_stand_curve(
     heights: &mut Heights,
     dbh: &[Option<f64>],
@@ -322,6 +324,7 @@ pub fn settle_with_stand_curve(
             // Neither answer is credible: a neighbour's crown above, or a gap in the graph.
             t.height = Some(pred);
             t.modelled = true;
+            t.top_seen = false;
             t.note = Some("measured height far from the stand's height–diameter curve: the curve's used");
         } else if !t.top_seen && measured < pred {
             // A lower bound under the curve: the curve is the better guess, and above the bound.
