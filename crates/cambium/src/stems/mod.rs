@@ -269,7 +269,14 @@ pub enum StemError {
     Terrain(#[from] terrain::dtm::TerrainError),
     #[error("{0}")]
     Ground(#[from] terrain::GroundError),
+    #[error("{0} scan positions given; at most {max} (each takes a {mb} MB range map)", max = MAX_SCANNERS, mb = visibility::MAP_MB)]
+    TooManyScanners(usize),
+    #[error("scan position {0:?} is not finite")]
+    BadScanner([f64; 3]),
 }
+
+/// Most scan positions a TLS inventory takes (a range map each).
+pub const MAX_SCANNERS: usize = 100;
 
 /// What the inventory found, with the per-point labels for `--write-cloud`.
 #[derive(Debug)]
@@ -371,6 +378,14 @@ pub fn inventory(
 ) -> Result<InventoryResult, StemError> {
     if cloud.is_empty() {
         return Err(StemError::Empty);
+    }
+    if let Some(s) = &p.scanners {
+        if s.len() > MAX_SCANNERS {
+            return Err(StemError::TooManyScanners(s.len()));
+        }
+        if let Some(bad) = s.iter().find(|q| !q.iter().all(|v| v.is_finite())) {
+            return Err(StemError::BadScanner(*bad));
+        }
     }
     progress.start(5, "inventory");
     let clock = std::time::Instant::now();
@@ -623,6 +638,26 @@ mod tests {
                 "one circle through both passes: DBH errors {without:?}"
             );
         }
+    }
+
+    #[test]
+    fn absurd_scan_positions_are_refused_before_any_work() {
+        let cloud = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.5]]);
+        let many = Inventory {
+            scanners: Some(vec![[0.0, 0.0, 1.5]; MAX_SCANNERS + 1]),
+            ..Inventory::tls()
+        };
+        let e = inventory(&cloud, &many, &crate::io::NoProgress).unwrap_err();
+        assert!(
+            matches!(e, StemError::TooManyScanners(101)) && e.to_string().contains("at most 100"),
+            "{e}"
+        );
+        let nan = Inventory {
+            scanners: Some(vec![[0.0, f64::NAN, 1.5]]),
+            ..Inventory::tls()
+        };
+        let e = inventory(&cloud, &nan, &crate::io::NoProgress).unwrap_err();
+        assert!(e.to_string().contains("not finite"), "{e}");
     }
 
     #[test]

@@ -12,6 +12,8 @@ use crate::cloud::PointCloud;
 /// Angular cell of the range maps (degrees): a few beam steps of a TLS scan (0.02–0.1°), so that
 /// a cell holds returns even at the plot's edge.
 const CELL_DEG: f64 = 0.2;
+/// Memory of one scan position's range map (MB): 1800 × 901 cells of f32.
+pub const MAP_MB: usize = 7;
 /// A return counts as nearer than a place when it is this much nearer (m): the foliage around
 /// the place itself does not hide it.
 const MARGIN_M: f64 = 0.5;
