@@ -6,6 +6,9 @@
 //! sky), means the place was seen — and, holding no point, was empty. A crown top with open,
 //! seen space above it is the tree's top; one with hidden space above may be a lower bound
 //! (the upper crown behind nearer foliage).
+//!
+//! The scan positions come from the user, or, for a single scan, from the stems: each shows the
+//! scanner its lit side ([`single_scan_position`]).
 
 use crate::cloud::PointCloud;
 
