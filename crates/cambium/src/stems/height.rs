@@ -346,10 +346,13 @@ fn stand_curve(rows: &[(f64, f64, bool)]) -> (f64, f64, f64) {
         let (xs, ys): (Vec<f64>, Vec<f64>) = rows.iter().filter(|r| keep(r)).map(|r| (r.0, r.1)).unzip();
         super::curve::robust_line(&xs, &ys)
     };
-    let mut fit = line(&|_| true);
     let exact = rows.iter().filter(|r| !r.2).count();
+    let mut fit = if exact >= 3 {
+        line(&|r| !r.2)
+    } else {
+        line(&|_| true)
+    };
     if exact >= 3 {
-        fit = line(&|r| !r.2);
         let mut kept: Option<Vec<bool>> = None;
         for _ in 0..20 {
             let (a0, b0, _) = fit;
