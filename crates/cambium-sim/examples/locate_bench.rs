@@ -4,6 +4,10 @@
 //! Run: `cargo run --release -p cambium-sim --example locate_bench [SIZE_M] [PLOTS] [SEED]`.
 //! `WRITE=DIR` also writes the maps as CSV (global.csv, plot_K.csv, batch.csv for `cambium
 //! locate --batch`, truth.csv) for side-by-side runs of other matchers (bench/compare_locate.sh).
+//! `ONLY=K` runs only the K-th method (0–3); `VERBOSE=1` lists each plot not solved within 3 m
+//! with the score the true pose gets (found when the true pose scores above the answer: a search
+//! failure, else a scoring one); `DIAG=PLOT` dumps that plot's stems against the global map under
+//! the true pose; `MARGINS=1` prints each plot's margin and whether it was right.
 
 use cambium::locate::{locate, GlobalMap, LocateMethod, MatchKind, Prior, Stem, TreePs};
 use cambium_sim::stemmap::{self, AlsMapParams, StandParams, TlsMapParams};
@@ -99,6 +103,9 @@ fn main() {
                 heading_deg: None,
                 heading_tol_deg: 0.0,
             };
+            if std::env::var("DIAG").ok().and_then(|v| v.parse::<usize>().ok()) == Some(truth.plot_id) {
+                diag(local, &g, truth);
+            }
             let r = locate(&l, &gm, with_prior.then_some(&prior), &m);
             if std::env::var("VERBOSE").is_ok() && !(r.is_ok() && (r.x - truth.x).hypot(r.y - truth.y) <= 3.0)
             {
@@ -106,7 +113,15 @@ fn main() {
                     .iter()
                     .filter(|s| s.truth_id > 0 && g.iter().any(|q| q.truth_id == s.truth_id))
                     .count();
-                eprintln!("  plot {} ({} local, {} of them in the global map): {} {:?} err {:.1} matched {} score {:.2} second {:.2}", truth.plot_id, l.len(), in_g, r.status, r.reason, (r.x - truth.x).hypot(r.y - truth.y), r.matched, r.score, r.second_score);
+                let at_truth = Prior {
+                    x: truth.x,
+                    y: truth.y,
+                    radius_m: 1.0,
+                    heading_deg: Some(truth.heading_deg),
+                    heading_tol_deg: 3.0,
+                };
+                let t = locate(&l, &gm, Some(&at_truth), &m);
+                eprintln!("  plot {} ({} local, {} of them in the global map): {} {:?} err {:.1} matched {} score {:.2} second {:.2}; the truth scores {:.2} matching {}", truth.plot_id, l.len(), in_g, r.status, r.reason, (r.x - truth.x).hypot(r.y - truth.y), r.matched, r.score, r.second_score, t.score, t.matched);
             }
             if std::env::var("MARGINS").is_ok() {
                 println!(
@@ -197,4 +212,74 @@ fn no_prior_method() -> LocateMethod {
         c.top_k = v as usize;
     }
     LocateMethod::Consensus(c)
+}
+
+/// The plot's local stems under the true pose: each one's own global stem (when the global map
+/// holds it) and the global stems within 3 m (`*` marks its own), then how many global stems
+/// inside 13 m have no local stem within 2 m; then the ten thickest local stems (the matcher's
+/// anchors) with their global DBH, and how far each pair's distance differs between the maps.
+fn diag(local: &[stemmap::MapStem], g: &[stemmap::MapStem], truth: &stemmap::PlotTruth) {
+    let (s, c) = truth.heading_deg.to_radians().sin_cos();
+    for (i, l) in local.iter().enumerate() {
+        let p = [truth.x + c * l.x - s * l.y, truth.y + s * l.x + c * l.y];
+        let mut near: Vec<(f64, f64, usize)> = g
+            .iter()
+            .map(|q| ((q.x - p[0]).hypot(q.y - p[1]), q.dbh_m, q.truth_id))
+            .filter(|x| x.0 < 3.0)
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let own = g
+            .iter()
+            .find(|q| l.truth_id > 0 && q.truth_id == l.truth_id)
+            .map(|q| (q.x - p[0]).hypot(q.y - p[1]));
+        eprintln!(
+            "local {i}: r {:.1} dbh {:.3} own {:?}; near: {}",
+            l.x.hypot(l.y),
+            l.dbh_m,
+            own.map(|d| format!("{d:.2}")),
+            near.iter()
+                .map(|x| format!(
+                    "{:.2}m/{:.3}{}",
+                    x.0,
+                    x.1,
+                    if x.2 == l.truth_id { "*" } else { "" }
+                ))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
+    let inside = g
+        .iter()
+        .filter(|q| (q.x - truth.x).hypot(q.y - truth.y) < 13.0)
+        .count();
+    let unmatched = g
+        .iter()
+        .filter(|q| (q.x - truth.x).hypot(q.y - truth.y) < 13.0)
+        .filter(|q| {
+            !local
+                .iter()
+                .any(|l| (truth.x + c * l.x - s * l.y - q.x).hypot(truth.y + s * l.x + c * l.y - q.y) < 2.0)
+        })
+        .count();
+    eprintln!("global stems within 13 m: {inside}, with no local stem within 2 m: {unmatched}");
+    let mut order: Vec<usize> = (0..local.len()).collect();
+    order.sort_by(|&a, &b| local[b].dbh_m.total_cmp(&local[a].dbh_m));
+    let anchors: Vec<usize> = order.into_iter().take(10).collect();
+    let gi = |l: &stemmap::MapStem| g.iter().find(|q| l.truth_id > 0 && q.truth_id == l.truth_id);
+    for &i in &anchors {
+        let l = &local[i];
+        match gi(l) {
+            Some(q) => eprintln!("anchor {i}: dbh {:.3} global dbh {:.3}", l.dbh_m, q.dbh_m),
+            None => eprintln!("anchor {i}: dbh {:.3} not in global", l.dbh_m),
+        }
+    }
+    for (a, &i) in anchors.iter().enumerate() {
+        for &j in &anchors[a + 1..] {
+            if let (Some(p), Some(q)) = (gi(&local[i]), gi(&local[j])) {
+                let dl = (local[i].x - local[j].x).hypot(local[i].y - local[j].y);
+                let dg = (p.x - q.x).hypot(p.y - q.y);
+                eprintln!("pair {i}-{j}: local {dl:.2} global {dg:.2} diff {:.2}", dl - dg);
+            }
+        }
+    }
 }

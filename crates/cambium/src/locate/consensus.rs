@@ -6,15 +6,21 @@
 //!    (within `pair_tol_m`, which absorbs lean: stems are mapped at DBH, treetops at the top)
 //!    with compatible DBH gives one rigid transform. A prior restricts k to where the stem can
 //!    be and the transform's origin to the prior's circle; a heading prior restricts the angle.
-//! 3. Each hypothesis that places two more thick stems on global ones is scored: Σ over local
-//!    stems of exp(−d²/2σ²)·exp(−Δdbh²/2σ_dbh²) for the nearest global stem within `inlier_m`.
-//! 4. The best few distinct hypotheses are refined (one-to-one matching and weighted Kabsch,
-//!    iterated) and rescored. The best is accepted when it matches at least `min_matched`
-//!    stems and the best *different* solution (more than `distinct_m` or `distinct_deg` away)
-//!    scores `min_margin` less (in log-likelihood): a plot whose few stems fit in several places gets
+//! 3. Each hypothesis that places enough other thick stems near global ones (a bitmap test)
+//!    gets a quick score from a grid of the distance to, and the DBH of, the nearest global
+//!    stem; the best `top_k` get the full score: a log-likelihood ratio, aligned against random,
+//!    of each local stem's best global counterpart within `inlier_m` (position: Rayleigh(σ)
+//!    against the nearest-neighbour law; DBH: N(Δdbh; σ_dbh) against the map's own DBH
+//!    distribution, so that thick stems on thick stems count for more where thick stems are
+//!    rare), less a penalty for each global stem in the local footprint left unexplained.
+//! 4. The best few distinct hypotheses are refined (one-to-one matching and Kabsch weighted by
+//!    each match's posterior probability, iterated, the best-scoring step kept) and rescored.
+//!    The best is accepted when it matches at least `min_matched` stems and the best
+//!    *different* solution (more than `distinct_m` or `distinct_deg` away) scores `min_margin`
+//!    less (in log-likelihood): a plot whose few stems fit in several places gets
 //!    `no_solution` rather than a confident wrong answer.
 
-use super::{kabsch, GlobalMap, MatchPair, NearGrid, Prior, Rigid, Solution, Stem};
+use super::{dbh_code, kabsch, GlobalMap, MatchPair, NearGrid, Prior, Rigid, Solution, Stem, DBH_UNKNOWN};
 use crate::index::KdTree;
 use rayon::prelude::*;
 
@@ -45,8 +51,9 @@ pub struct Consensus {
     pub max_pair_m: f64,
     /// Fewest matched stems of an accepted solution (5).
     pub min_matched: usize,
-    /// The best solution must score at least this much more than the best different one (6):
-    /// scores are log-likelihood ratios, so this asks the best to be e⁶ ≈ 400 times likelier.
+    /// The best solution must score at least this much more than the best different one (5):
+    /// scores are log-likelihood ratios, so this asks the best to be e⁵ ≈ 150 times likelier.
+    /// (On 150 simulated plots without a prior over 400 ha, 4 let one wrong answer through.)
     pub min_margin: f64,
     pub distinct_m: f64,
     pub distinct_deg: f64,
@@ -56,13 +63,17 @@ pub struct Consensus {
     /// Probability that a local stem has its counterpart in the global map (0.65: an airborne
     /// map holds the canopy trees, not the suppressed ones).
     pub completeness: f64,
-    /// Pre-filter radius (m): half the other anchors (at most 3) must land this close to a
-    /// global stem before a hypothesis is scored (1.6).
+    /// Pre-filter radius (m): half the other anchors, at most `prefilter_hits`, must land this
+    /// close to a global stem before a hypothesis is scored (1.6).
     pub prefilter_m: f64,
+    /// (4: by chance a place has a stem within 1.6 m about one time in five, so four of eight
+    /// anchors pass about one random hypothesis in ten, three of eight one in four.)
+    pub prefilter_hits: usize,
     /// Hypotheses kept from the quick score for full scoring (3000).
     pub top_k: usize,
-    /// Score lost per global stem inside the local footprint left unmatched (1.0: the log of
-    /// ~0.15 (missed, aligned) over ~0.7 (no stem there, by chance)).
+    /// Score lost per global stem inside the local footprint left unmatched (2.0: the log of
+    /// ~0.15 (missed, aligned) over ~0.7 (no stem there, by chance) is 1.5; a little more
+    /// because a random alignment also leaves the rest of the footprint's stems unexplained).
     pub missing_penalty: f64,
     /// Radius around the sensor where the local map is complete (m); by default the farthest
     /// local stem's distance less `inlier_m`.
@@ -84,14 +95,15 @@ impl Default for Consensus {
             min_pair_m: 3.0,
             max_pair_m: 30.0,
             min_matched: 5,
-            min_margin: 4.0,
+            min_margin: 5.0,
             distinct_m: 3.0,
             distinct_deg: 10.0,
             completeness: 0.65,
             min_score_per_stem: 0.2,
             prefilter_m: 1.6,
+            prefilter_hits: 4,
             top_k: 3000,
-            missing_penalty: 1.0,
+            missing_penalty: 2.0,
             footprint_m: None,
         }
     }
@@ -106,6 +118,8 @@ struct Ctx<'a> {
     gate: f64,
     g: &'a GlobalMap,
     m: &'a Consensus,
+    /// Per local stem, the probability that the global map holds it.
+    complete: Vec<f64>,
 }
 
 impl Ctx<'_> {
@@ -119,19 +133,30 @@ impl Ctx<'_> {
     /// Likelihood ratio of a global stem at squared distance `d2` (and its DBH) being local
     /// stem `l`'s counterpart rather than a chance neighbour: Rayleigh(σ) over the nearest-
     /// neighbour law of stems of density ρ, times N(Δdbh; σ_dbh) over DBH anywhere in 0.4 m.
+    /// Likelihood ratio of a global stem at squared distance `d2` (and its DBH) being local
+    /// stem `l`'s counterpart rather than a chance neighbour: Rayleigh(σ) over the nearest-
+    /// neighbour law of stems of density ρ, times N(Δdbh; σ_dbh) over the map's own DBH
+    /// distribution.
     fn lr(&self, d2: f64, a: Option<f64>, b: Option<f64>) -> f64 {
+        self.lr_pos(d2) * self.lr_dbh(a, dbh_code(b))
+    }
+
+    fn lr_pos(&self, d2: f64) -> f64 {
         let s2 = self.m.sigma_m * self.m.sigma_m;
         let rho = self.g.density;
-        let pos = (-d2 / (2.0 * s2) + rho * std::f64::consts::PI * d2).exp()
-            / (2.0 * std::f64::consts::PI * rho * s2);
-        let dbh = match (a, b) {
-            (Some(a), Some(b)) => {
-                0.4 / ((2.0 * std::f64::consts::PI).sqrt() * self.m.dbh_sd_m)
-                    * (-(a - b).powi(2) / (2.0 * self.m.dbh_sd_m.powi(2))).exp()
+        (-d2 / (2.0 * s2) + rho * std::f64::consts::PI * d2).exp() / (2.0 * std::f64::consts::PI * rho * s2)
+    }
+
+    /// The DBH part of [`Ctx::lr`], for a global DBH given by its code.
+    fn lr_dbh(&self, a: Option<f64>, b: u8) -> f64 {
+        match a {
+            Some(a) if b != DBH_UNKNOWN => {
+                let b_m = b as f64 / 100.0;
+                (-(a - b_m).powi(2) / (2.0 * self.m.dbh_sd_m.powi(2))).exp()
+                    / ((2.0 * std::f64::consts::PI).sqrt() * self.m.dbh_sd_m * self.g.dbh_chance(b))
             }
             _ => 1.0,
-        };
-        pos * dbh
+        }
     }
 
     /// The best global counterpart of local stem `i` under `tf`: (index, LR, distance).
@@ -155,11 +180,13 @@ impl Ctx<'_> {
         // Log-likelihood ratio, aligned against random, summed over the local stems: a stem has
         // its counterpart in the global map with probability p; then its nearest global stem
         // follows the match law, otherwise the chance law.
-        let p = self.m.completeness;
         let matched: f64 = (0..self.local.len())
-            .map(|i| match self.best_match(i, tf) {
-                Some(b) => (p * b.1 + 1.0 - p).ln(),
-                None => (1.0 - p).ln(),
+            .map(|i| {
+                let p = self.complete[i];
+                match self.best_match(i, tf) {
+                    Some(b) => (p * b.1 + 1.0 - p).ln(),
+                    None => (1.0 - p).ln(),
+                }
             })
             .sum();
         if self.m.missing_penalty == 0.0 {
@@ -207,8 +234,13 @@ impl Ctx<'_> {
         out
     }
 
-    /// Iterated one-to-one matching and weighted Kabsch.
-    fn refine(&self, mut tf: Rigid) -> (Rigid, f64) {
+    /// Iterated one-to-one matching and weighted Kabsch, each match weighted by the
+    /// probability that it is a true one rather than a chance neighbour (an EM step on the
+    /// score's mixture); the best-scoring transform on the way is kept, the start included, so
+    /// a refinement pulled off by chance matches never loses a good hypothesis.
+    fn refine(&self, start: Rigid) -> (Rigid, f64) {
+        let mut tf = start;
+        let mut best = (start, self.score(&start));
         for _ in 0..10 {
             let m = self.matches(&tf);
             if m.len() < 2 {
@@ -222,20 +254,35 @@ impl Ctx<'_> {
                 .iter()
                 .map(|(p, _)| [self.g.stems[p.global].x, self.g.stems[p.global].y])
                 .collect();
-            let w: Vec<f64> = m.iter().map(|x| x.1).collect();
+            let w: Vec<f64> = m
+                .iter()
+                .map(|(pair, lr)| {
+                    let p = self.complete[pair.local];
+                    p * lr / (p * lr + 1.0 - p)
+                })
+                .collect();
             let Some(next) = kabsch(&a, &b, &w) else {
                 break;
             };
             let moved =
-                (next.t[0] - tf.t[0]).hypot(next.t[1] - tf.t[1]) + (next.theta - tf.theta).abs() * 10.0;
+                (next.t[0] - tf.t[0]).hypot(next.t[1] - tf.t[1]) + angle_diff(next.theta, tf.theta) * 10.0;
             tf = next;
+            let score = self.score(&tf);
+            if score > best.1 {
+                best = (tf, score);
+            }
             if moved < 1e-4 {
                 break;
             }
         }
-        (tf, self.score(&tf))
+        best
     }
 }
+
+/// Distance levels of the quick score's table: 32 steps of 1/32 of the reach, and "none".
+const QUICK_LEVELS: usize = 33;
+/// One local stem's part of the quick score's table.
+const QUICK_ROW: usize = QUICK_LEVELS * (DBH_UNKNOWN as usize + 1);
 
 /// Keeps the `k` highest-scoring hypotheses (in no particular order).
 fn keep_best(v: &mut Vec<(f64, Rigid)>, k: usize) {
@@ -290,6 +337,7 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         },
         g,
         m,
+        complete: vec![m.completeness; local.len()],
     };
     // Thickest first; stems without DBH last.
     let mut order: Vec<usize> = (0..local.len()).collect();
@@ -337,23 +385,34 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                 .into_iter()
                 .map(|k| g.stems[k])
                 .collect();
-            NearGrid::build(&window, m.inlier_m).map(std::sync::Arc::new)
+            NearGrid::build(&window, m.inlier_m, m.prefilter_m).map(std::sync::Arc::new)
         }
-        None => g.near_grid(m.inlier_m),
+        None => g.near_grid(m.inlier_m, m.prefilter_m),
     };
-    // The per-stem term of `Ctx::score` at each distance code, without DBH.
-    let pc = m.completeness;
-    let table: Vec<f32> = (0..256)
-        .map(|c| match &grid {
-            Some(gr) if c < 251 => {
-                let d = gr.distance(c as u8);
-                (pc * cx.lr(d * d, None, None) + 1.0 - pc).ln() as f32
-            }
-            _ => (1.0 - pc).ln() as f32,
-        })
-        .collect();
+    // The per-stem term of `Ctx::score` for each local stem, distance level (the grid's code
+    // in steps of 8; level 32 is "no stem within reach") and the nearest global stem's DBH code.
+    let table: Vec<f32> = match &grid {
+        Some(gr) => local
+            .iter()
+            .zip(&cx.complete)
+            .flat_map(|(l, &pc)| {
+                let cx = &cx;
+                let miss = (1.0 - pc).ln() as f32;
+                (0..QUICK_LEVELS).flat_map(move |q| {
+                    (0..=DBH_UNKNOWN).map(move |b| {
+                        if q == QUICK_LEVELS - 1 {
+                            return miss;
+                        }
+                        let d = gr.distance((q * 8 + 4) as u8);
+                        (pc * cx.lr_pos(d * d) * cx.lr_dbh(l.dbh_m, b) + 1.0 - pc).ln() as f32
+                    })
+                })
+            })
+            .collect(),
+        None => Vec::new(),
+    };
     // Hypotheses no better than "nothing matches" are not worth keeping.
-    let floor = local.len() as f32 * table[255];
+    let floor: f32 = cx.complete.iter().map(|p| (1.0 - p).ln() as f32).sum();
     let pair_tol = if prior.is_some() {
         m.pair_tol_m
     } else {
@@ -367,26 +426,21 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
             None => by_first.push((i, vec![(j, d)])),
         }
     }
-    // The pre-filter: of the other anchors, this many must land within `prefilter_m` of a
-    // global stem (a random placement rarely manages it in even a dense map).
-    let close_code = grid
-        .as_ref()
-        .map(|gr| ((m.prefilter_m / gr.distance(250)) * 250.0).min(250.0) as u8);
     // Each anchor's partners, sorted by their distance to it: a global pair's distance then
     // finds its candidate partners by binary search.
     struct Group {
         i: usize,
         li: [f64; 2],
         reach: f64,
-        /// (partner, distance, its position, the direction to it (rad), the other anchors'
+        /// (partner, distance, its position, the unit vector to it, the other anchors'
         /// positions)
-        others: Vec<(usize, f64, [f64; 2], f64, Vec<[f64; 2]>)>,
+        others: Vec<(usize, f64, [f64; 2], [f64; 2], Vec<[f64; 2]>)>,
     }
     let groups: Vec<Group> = by_first
         .iter()
         .map(|(i, js)| {
             let i = *i;
-            let mut others: Vec<(usize, f64, [f64; 2], f64, Vec<[f64; 2]>)> = js
+            let mut others: Vec<(usize, f64, [f64; 2], [f64; 2], Vec<[f64; 2]>)> = js
                 .iter()
                 .map(|&(j, d)| {
                     let checks = anchors
@@ -394,7 +448,7 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                         .filter(|&&c| c != i && c != j)
                         .map(|&c| [local[c].x, local[c].y])
                         .collect();
-                    let dir = (local[j].y - local[i].y).atan2(local[j].x - local[i].x);
+                    let dir = [(local[j].x - local[i].x) / d, (local[j].y - local[i].y) / d];
                     (j, d, [local[j].x, local[j].y], dir, checks)
                 })
                 .collect();
@@ -422,8 +476,8 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         .par_chunks(chunk)
         .flat_map_iter(|ks| {
             let mut out = Vec::new();
-            // (global stem, distance, direction from k (rad))
-            let mut disc: Vec<(usize, f64, f64)> = Vec::new();
+            // (global stem, distance, unit vector from k)
+            let mut disc: Vec<(usize, f64, [f64; 2])> = Vec::new();
             let mut open: Vec<&Group> = Vec::new();
             for &k in ks {
                 let gk = &g.stems[k];
@@ -445,7 +499,8 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                 g.tree.for_each_within(&[gk.x, gk.y], reach, |l, d2| {
                     if l != k {
                         let gl = &g.stems[l];
-                        disc.push((l, d2.sqrt(), (gl.y - gk.y).atan2(gl.x - gk.x)));
+                        let d = d2.sqrt();
+                        disc.push((l, d, [(gl.x - gk.x) / d, (gl.y - gk.y) / d]));
                     }
                 });
                 for grp in &open {
@@ -463,37 +518,38 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                             if !cx.dbh_ok(local[*j].dbh_m, gl.dbh_m) {
                                 continue;
                             }
-                            let theta = dir_g - dir_l;
+                            // The rotation taking the local pair's direction onto the global one's.
+                            let c = dir_g[0] * dir_l[0] + dir_g[1] * dir_l[1];
+                            let s = dir_l[0] * dir_g[1] - dir_l[1] * dir_g[0];
                             if let Some((h, tol)) = heading {
-                                if angle_diff(theta, h) > tol {
+                                if angle_diff(s.atan2(c), h) > tol {
                                     continue;
                                 }
                             }
-                            let (s, c) = theta.sin_cos();
                             let mid_l = [0.5 * (li[0] + lj[0]), 0.5 * (li[1] + lj[1])];
                             let mid_g = [0.5 * (gk.x + gl.x), 0.5 * (gk.y + gl.y)];
-                            let tf = Rigid {
-                                theta,
-                                t: [
-                                    mid_g[0] - (c * mid_l[0] - s * mid_l[1]),
-                                    mid_g[1] - (s * mid_l[0] + c * mid_l[1]),
-                                ],
-                            };
+                            let t = [
+                                mid_g[0] - (c * mid_l[0] - s * mid_l[1]),
+                                mid_g[1] - (s * mid_l[0] + c * mid_l[1]),
+                            ];
+                            let apply =
+                                |p: [f64; 2]| [c * p[0] - s * p[1] + t[0], s * p[0] + c * p[1] + t[1]];
                             if let Some(p) = prior {
-                                let (dx, dy, lim) = (tf.t[0] - p.x, tf.t[1] - p.y, p.radius_m + m.inlier_m);
+                                let (dx, dy, lim) = (t[0] - p.x, t[1] - p.y, p.radius_m + m.inlier_m);
                                 if dx * dx + dy * dy > lim * lim {
                                     continue;
                                 }
                             }
-                            let q: f32 = match (&grid, close_code) {
-                                (Some(gr), Some(close)) => {
-                                    let need = checks.len().div_ceil(2).min(3);
+                            let tf = Rigid { theta: s.atan2(c), t };
+                            let q: f32 = match &grid {
+                                Some(gr) => {
+                                    let need = checks.len().div_ceil(2).min(m.prefilter_hits);
                                     let mut hit = 0;
                                     for (n, cpt) in checks.iter().enumerate() {
                                         if hit + (checks.len() - n) < need {
                                             break;
                                         }
-                                        if gr.code(tf.apply(*cpt)) <= close {
+                                        if gr.is_close(apply(*cpt)) {
                                             hit += 1;
                                             if hit >= need {
                                                 break;
@@ -506,10 +562,19 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                                     // Quick score: every local stem looked up in the distance grid.
                                     local
                                         .iter()
-                                        .map(|l| table[gr.code(tf.apply([l.x, l.y])) as usize])
+                                        .zip(table.chunks_exact(QUICK_ROW))
+                                        .map(|(l, row)| {
+                                            let [d, b] = gr.cell(apply([l.x, l.y]));
+                                            let q = if d == 255 {
+                                                QUICK_LEVELS - 1
+                                            } else {
+                                                d as usize / 8
+                                            };
+                                            row[q * (DBH_UNKNOWN as usize + 1) + b as usize]
+                                        })
                                         .sum()
                                 }
-                                _ => {
+                                None => {
                                     if checks
                                         .iter()
                                         .any(|&c| g.tree.count_within(&tf.apply(c), m.inlier_m) == 0)

@@ -38,6 +38,9 @@ pub struct GlobalMap {
     pub(crate) tree: KdTree<2>,
     /// Stems per m² over the map's bounding box.
     pub(crate) density: f64,
+    /// The density (per m) of the map's DBHs by whole centimetre ([`dbh_code`]): the chance
+    /// law of a neighbour's DBH.
+    dbh_density: Vec<f64>,
     /// "Is there a stem within r of here?" as a bitmap, for the matcher's quick tests; built on
     /// first use for the radius asked.
     near: std::sync::Mutex<Option<std::sync::Arc<NearGrid>>>,
@@ -58,9 +61,18 @@ impl GlobalMap {
             Some((lo, hi)) => tree.len() as f64 / ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(1.0),
             None => 0.0,
         };
+        let mut dbh_hist = vec![0.0; DBH_UNKNOWN as usize];
+        for s in &stems {
+            let c = dbh_code(s.dbh_m);
+            if c != DBH_UNKNOWN {
+                dbh_hist[c as usize] += 1.0;
+            }
+        }
+        let dbh_density = dbh_density(&dbh_hist);
         GlobalMap {
             tree,
             density: density.max(1e-6),
+            dbh_density,
             stems,
             near: std::sync::Mutex::new(None),
         }
@@ -68,18 +80,23 @@ impl GlobalMap {
 
     /// The bitmap of cells within `r` of a stem (cached for the last radius asked); `None`
     /// when the map's extent would make it too large (then the kd-tree answers).
-    pub(crate) fn near_grid(&self, r: f64) -> Option<std::sync::Arc<NearGrid>> {
+    pub(crate) fn near_grid(&self, r: f64, close_m: f64) -> Option<std::sync::Arc<NearGrid>> {
         let mut g = self.near.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(x) = g.as_ref().filter(|x| x.r == r) {
+        if let Some(x) = g.as_ref().filter(|x| x.r == r && x.close_m == close_m) {
             return Some(x.clone());
         }
-        let built = std::sync::Arc::new(NearGrid::build(&self.stems, r)?);
+        let built = std::sync::Arc::new(NearGrid::build(&self.stems, r, close_m)?);
         *g = Some(built.clone());
         Some(built)
     }
 
     pub fn len(&self) -> usize {
         self.stems.len()
+    }
+
+    /// The chance density (per m) of a global stem's DBH of `code` ([`dbh_code`]).
+    pub(crate) fn dbh_chance(&self, code: u8) -> f64 {
+        self.dbh_density[(code as usize).min(self.dbh_density.len() - 1)]
     }
 
     pub fn is_empty(&self) -> bool {
@@ -97,11 +114,16 @@ pub(crate) struct NearGrid {
     cell: f64,
     nx: usize,
     ny: usize,
-    d: Vec<u8>,
+    /// Per cell: the distance code and the nearest stem's DBH code.
+    d: Vec<[u8; 2]>,
+    /// One bit per cell: a stem within `close_m` (a sixteenth of the memory of `d`, so the
+    /// matcher's pre-filter, which tests many more places than it scores, stays in cache).
+    close_m: f64,
+    close: Vec<u64>,
 }
 
 impl NearGrid {
-    pub(crate) fn build(stems: &[Stem], r: f64) -> Option<NearGrid> {
+    pub(crate) fn build(stems: &[Stem], r: f64, close_m: f64) -> Option<NearGrid> {
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for s in stems.iter().filter(|s| s.x.is_finite() && s.y.is_finite()) {
             x0 = x0.min(s.x);
@@ -116,11 +138,11 @@ impl NearGrid {
         let (x0, y0) = (x0 - r - cell, y0 - r - cell);
         let nx = ((x1 + r + cell - x0) / cell).ceil() as usize + 1;
         let ny = ((y1 + r + cell - y0) / cell).ceil() as usize + 1;
-        // At most 512 MB.
-        if (nx as u128) * (ny as u128) > 1u128 << 29 {
+        // At most 512 MB (two bytes a cell).
+        if (nx as u128) * (ny as u128) > 1u128 << 28 {
             return None;
         }
-        let mut d = vec![255u8; nx * ny];
+        let mut d = vec![[255u8, DBH_UNKNOWN]; nx * ny];
         let k = (r / cell).ceil() as i64 + 1;
         for s in stems.iter().filter(|s| s.x.is_finite() && s.y.is_finite()) {
             let (ci, cj) = (((s.x - x0) / cell) as i64, ((s.y - y0) / cell) as i64);
@@ -131,12 +153,23 @@ impl NearGrid {
                     if dist <= r {
                         let v = (dist / r * 250.0).round() as u8;
                         let c = &mut d[j as usize * nx + i as usize];
-                        *c = (*c).min(v);
+                        if v < c[0] {
+                            *c = [v, dbh_code(s.dbh_m)];
+                        }
                     }
                 }
             }
         }
+        let close_code = ((close_m / r) * 250.0).clamp(0.0, 250.0) as u8;
+        let mut close = vec![0u64; d.len().div_ceil(64)];
+        for (k, c) in d.iter().enumerate() {
+            if c[0] <= close_code {
+                close[k / 64] |= 1 << (k % 64);
+            }
+        }
         Some(NearGrid {
+            close_m,
+            close,
             r,
             x0,
             y0,
@@ -147,16 +180,32 @@ impl NearGrid {
         })
     }
 
-    /// The quantised distance code at p (255: no stem within r).
+    /// Whether a stem lies within `close_m` of p.
     #[inline]
-    pub fn code(&self, p: [f64; 2]) -> u8 {
+    pub fn is_close(&self, p: [f64; 2]) -> bool {
         let (i, j) = ((p[0] - self.x0) / self.cell, (p[1] - self.y0) / self.cell);
         if !(i >= 0.0 && j >= 0.0) {
-            return 255;
+            return false;
         }
         let (i, j) = (i as usize, j as usize);
         if i >= self.nx || j >= self.ny {
-            return 255;
+            return false;
+        }
+        let k = j * self.nx + i;
+        self.close[k / 64] >> (k % 64) & 1 == 1
+    }
+
+    /// The distance code at p (255: no stem within r) and the DBH code of the stem nearest it
+    /// ([`dbh_code`]).
+    #[inline]
+    pub fn cell(&self, p: [f64; 2]) -> [u8; 2] {
+        let (i, j) = ((p[0] - self.x0) / self.cell, (p[1] - self.y0) / self.cell);
+        if !(i >= 0.0 && j >= 0.0) {
+            return [255, DBH_UNKNOWN];
+        }
+        let (i, j) = (i as usize, j as usize);
+        if i >= self.nx || j >= self.ny {
+            return [255, DBH_UNKNOWN];
         }
         self.d[j * self.nx + i]
     }
@@ -164,6 +213,39 @@ impl NearGrid {
     /// The distance a code stands for (m).
     pub fn distance(&self, code: u8) -> f64 {
         code as f64 / 250.0 * self.r
+    }
+}
+
+/// The map's DBH distribution per whole centimetre, smoothed by 2 cm, as a density per metre,
+/// one fifth of it spread evenly over 0–0.6 m so that a rare DBH is never taken for proof: a
+/// thick stem matched to a thick global stem is strong evidence where thick stems are rare.
+fn dbh_density(h: &[f64]) -> Vec<f64> {
+    let n = h.len();
+    let total: f64 = h.iter().sum();
+    if total == 0.0 {
+        return vec![1.0 / 0.4; n + 1];
+    }
+    let norm = total * 0.01 * (2.0 * std::f64::consts::PI).sqrt() * 2.0;
+    let mut out: Vec<f64> = (0..n)
+        .map(|i| {
+            let smooth: f64 = (i.saturating_sub(8)..(i + 9).min(n))
+                .map(|j| h[j] * (-((i as f64 - j as f64) / 2.0).powi(2) / 2.0).exp())
+                .sum();
+            0.8 * smooth / norm + 0.2 / 0.6
+        })
+        .collect();
+    out.push(1.0 / 0.4);
+    out
+}
+
+/// The DBH code of a stem with no DBH.
+pub(crate) const DBH_UNKNOWN: u8 = 127;
+
+/// A DBH in whole centimetres, 0–126 ([`DBH_UNKNOWN`] when there is none).
+pub(crate) fn dbh_code(dbh_m: Option<f64>) -> u8 {
+    match dbh_m {
+        Some(d) if d.is_finite() => (d * 100.0).round().clamp(0.0, 126.0) as u8,
+        _ => DBH_UNKNOWN,
     }
 }
 

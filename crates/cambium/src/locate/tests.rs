@@ -129,6 +129,7 @@ fn consensus_with_and_without_a_prior() {
                     assert!(r.uncertainty_m > 0.0 && r.uncertainty_m < 1.0);
                     assert!(r.pairs.len() == r.matched && r.matched >= 5);
                 } else {
+                    eprintln!("plot {k}: wrong by {e:.1} m (prior {}): {r:?}", p.is_some());
                     wrong += 1;
                 }
             }
