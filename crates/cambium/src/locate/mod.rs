@@ -61,14 +61,7 @@ impl GlobalMap {
             Some((lo, hi)) => tree.len() as f64 / ((hi[0] - lo[0]) * (hi[1] - lo[1])).max(1.0),
             None => 0.0,
         };
-        let mut dbh_hist = vec![0.0; DBH_UNKNOWN as usize];
-        for s in &stems {
-            let c = dbh_code(s.dbh_m);
-            if c != DBH_UNKNOWN {
-                dbh_hist[c as usize] += 1.0;
-            }
-        }
-        let dbh_density = dbh_density(&dbh_hist);
+        let dbh_density = dbh_density(&stems);
         GlobalMap {
             tree,
             density: density.max(1e-6),
@@ -104,9 +97,10 @@ impl GlobalMap {
     }
 }
 
-/// Distance to the nearest stem, up to r, on cells of r/4 (one byte per cell: 0–250 is the
-/// distance in units of r/250 from the cell's centre, 255 is "none within r"): the matcher's
-/// quick score looks a transformed local stem up in a few nanoseconds.
+/// Distance to the nearest stem, up to r, on cells of r/4, and that stem's DBH (two bytes per
+/// cell: 0–250 is the distance in units of r/250 from the cell's centre, 255 is "none within
+/// r"; then [`dbh_code`]): the matcher's quick score looks a transformed local stem up in a few
+/// nanoseconds.
 pub(crate) struct NearGrid {
     r: f64,
     x0: f64,
@@ -180,34 +174,29 @@ impl NearGrid {
         })
     }
 
+    /// The cell holding p, if the grid covers it.
+    #[inline]
+    fn index(&self, p: [f64; 2]) -> Option<usize> {
+        let (i, j) = ((p[0] - self.x0) / self.cell, (p[1] - self.y0) / self.cell);
+        if !(i >= 0.0 && j >= 0.0) {
+            return None;
+        }
+        let (i, j) = (i as usize, j as usize);
+        (i < self.nx && j < self.ny).then_some(j * self.nx + i)
+    }
+
     /// Whether a stem lies within `close_m` of p.
     #[inline]
     pub fn is_close(&self, p: [f64; 2]) -> bool {
-        let (i, j) = ((p[0] - self.x0) / self.cell, (p[1] - self.y0) / self.cell);
-        if !(i >= 0.0 && j >= 0.0) {
-            return false;
-        }
-        let (i, j) = (i as usize, j as usize);
-        if i >= self.nx || j >= self.ny {
-            return false;
-        }
-        let k = j * self.nx + i;
-        self.close[k / 64] >> (k % 64) & 1 == 1
+        self.index(p)
+            .is_some_and(|k| self.close[k / 64] >> (k % 64) & 1 == 1)
     }
 
     /// The distance code at p (255: no stem within r) and the DBH code of the stem nearest it
     /// ([`dbh_code`]).
     #[inline]
     pub fn cell(&self, p: [f64; 2]) -> [u8; 2] {
-        let (i, j) = ((p[0] - self.x0) / self.cell, (p[1] - self.y0) / self.cell);
-        if !(i >= 0.0 && j >= 0.0) {
-            return [255, DBH_UNKNOWN];
-        }
-        let (i, j) = (i as usize, j as usize);
-        if i >= self.nx || j >= self.ny {
-            return [255, DBH_UNKNOWN];
-        }
-        self.d[j * self.nx + i]
+        self.index(p).map_or([255, DBH_UNKNOWN], |k| self.d[k])
     }
 
     /// The distance a code stands for (m).
@@ -216,11 +205,19 @@ impl NearGrid {
     }
 }
 
-/// The map's DBH distribution per whole centimetre, smoothed by 2 cm, as a density per metre,
-/// one fifth of it spread evenly over 0–0.6 m so that a rare DBH is never taken for proof: a
-/// thick stem matched to a thick global stem is strong evidence where thick stems are rare.
-fn dbh_density(h: &[f64]) -> Vec<f64> {
-    let n = h.len();
+/// The map's DBH distribution per whole centimetre, smoothed by 2 cm, as a density per metre:
+/// four fifths of it, plus a floor of a fifth of a flat law over 0–0.6 m (1/3 per m) so that a
+/// rare DBH is never taken for proof. A thick stem matched to a thick global stem is strong
+/// evidence where thick stems are rare. No DBH (or none in the map): the flat 1/0.4 m.
+fn dbh_density(stems: &[Stem]) -> Vec<f64> {
+    let n = DBH_UNKNOWN as usize;
+    let mut h = vec![0.0; n];
+    for s in stems {
+        let c = dbh_code(s.dbh_m);
+        if c != DBH_UNKNOWN {
+            h[c as usize] += 1.0;
+        }
+    }
     let total: f64 = h.iter().sum();
     if total == 0.0 {
         return vec![1.0 / 0.4; n + 1];

@@ -220,3 +220,30 @@ fn a_plantation_grid_or_a_handful_of_stems_is_no_solution() {
         .unwrap()
         .contains("empty"));
 }
+
+#[test]
+fn dbh_chance_follows_the_maps_own_dbhs() {
+    let stems: Vec<Stem> = (0..100)
+        .map(|i| Stem {
+            x: i as f64,
+            y: 0.0,
+            dbh_m: Some(0.30),
+            height_m: None,
+        })
+        .collect();
+    let g = GlobalMap::new(stems);
+    // All the mass near 30 cm (smoothed by 2 cm), a floor of 1/3 per m elsewhere.
+    assert!(g.dbh_chance(30) > 10.0, "{}", g.dbh_chance(30));
+    assert!((g.dbh_chance(60) - 1.0 / 3.0).abs() < 1e-9);
+    assert_eq!(g.dbh_chance(DBH_UNKNOWN), 2.5);
+    assert_eq!(dbh_code(Some(0.304)), 30);
+    assert_eq!(dbh_code(Some(f64::NAN)), DBH_UNKNOWN);
+    assert_eq!(dbh_code(Some(3.0)), 126);
+    let none = GlobalMap::new(vec![Stem {
+        x: 0.0,
+        y: 0.0,
+        dbh_m: None,
+        height_m: None,
+    }]);
+    assert_eq!(none.dbh_chance(30), 2.5);
+}
