@@ -118,8 +118,6 @@ struct Ctx<'a> {
     gate: f64,
     g: &'a GlobalMap,
     m: &'a Consensus,
-    /// Per local stem, the probability that the global map holds it.
-    complete: Vec<f64>,
 }
 
 impl Ctx<'_> {
@@ -130,9 +128,6 @@ impl Ctx<'_> {
         }
     }
 
-    /// Likelihood ratio of a global stem at squared distance `d2` (and its DBH) being local
-    /// stem `l`'s counterpart rather than a chance neighbour: Rayleigh(σ) over the nearest-
-    /// neighbour law of stems of density ρ, times N(Δdbh; σ_dbh) over DBH anywhere in 0.4 m.
     /// Likelihood ratio of a global stem at squared distance `d2` (and its DBH) being local
     /// stem `l`'s counterpart rather than a chance neighbour: Rayleigh(σ) over the nearest-
     /// neighbour law of stems of density ρ, times N(Δdbh; σ_dbh) over the map's own DBH
@@ -180,13 +175,11 @@ impl Ctx<'_> {
         // Log-likelihood ratio, aligned against random, summed over the local stems: a stem has
         // its counterpart in the global map with probability p; then its nearest global stem
         // follows the match law, otherwise the chance law.
+        let p = self.m.completeness;
         let matched: f64 = (0..self.local.len())
-            .map(|i| {
-                let p = self.complete[i];
-                match self.best_match(i, tf) {
-                    Some(b) => (p * b.1 + 1.0 - p).ln(),
-                    None => (1.0 - p).ln(),
-                }
+            .map(|i| match self.best_match(i, tf) {
+                Some(b) => (p * b.1 + 1.0 - p).ln(),
+                None => (1.0 - p).ln(),
             })
             .sum();
         if self.m.missing_penalty == 0.0 {
@@ -239,6 +232,7 @@ impl Ctx<'_> {
     /// score's mixture); the best-scoring transform on the way is kept, the start included, so
     /// a refinement pulled off by chance matches never loses a good hypothesis.
     fn refine(&self, start: Rigid) -> (Rigid, f64) {
+        let p = self.m.completeness;
         let mut tf = start;
         let mut best = (start, self.score(&start));
         for _ in 0..10 {
@@ -254,13 +248,7 @@ impl Ctx<'_> {
                 .iter()
                 .map(|(p, _)| [self.g.stems[p.global].x, self.g.stems[p.global].y])
                 .collect();
-            let w: Vec<f64> = m
-                .iter()
-                .map(|(pair, lr)| {
-                    let p = self.complete[pair.local];
-                    p * lr / (p * lr + 1.0 - p)
-                })
-                .collect();
+            let w: Vec<f64> = m.iter().map(|(_, lr)| p * lr / (p * lr + 1.0 - p)).collect();
             let Some(next) = kabsch(&a, &b, &w) else {
                 break;
             };
@@ -337,7 +325,6 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         },
         g,
         m,
-        complete: vec![m.completeness; local.len()],
     };
     // Thickest first; stems without DBH last.
     let mut order: Vec<usize> = (0..local.len()).collect();
@@ -391,13 +378,13 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
     };
     // The per-stem term of `Ctx::score` for each local stem, distance level (the grid's code
     // in steps of 8; level 32 is "no stem within reach") and the nearest global stem's DBH code.
+    let pc = m.completeness;
+    let miss = (1.0 - pc).ln() as f32;
     let table: Vec<f32> = match &grid {
         Some(gr) => local
             .iter()
-            .zip(&cx.complete)
-            .flat_map(|(l, &pc)| {
+            .flat_map(|l| {
                 let cx = &cx;
-                let miss = (1.0 - pc).ln() as f32;
                 (0..QUICK_LEVELS).flat_map(move |q| {
                     (0..=DBH_UNKNOWN).map(move |b| {
                         if q == QUICK_LEVELS - 1 {
@@ -412,7 +399,7 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         None => Vec::new(),
     };
     // Hypotheses no better than "nothing matches" are not worth keeping.
-    let floor: f32 = cx.complete.iter().map(|p| (1.0 - p).ln() as f32).sum();
+    let floor = local.len() as f32 * miss;
     let pair_tol = if prior.is_some() {
         m.pair_tol_m
     } else {
