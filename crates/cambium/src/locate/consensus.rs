@@ -527,7 +527,8 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                                     continue;
                                 }
                             }
-                            let tf = Rigid { theta: s.atan2(c), t };
+                            // The angle (an atan2) only for the hypotheses that pass the pre-filter.
+                            let tf = || Rigid { theta: s.atan2(c), t };
                             let q: f32 = match &grid {
                                 Some(gr) => {
                                     let need = checks.len().div_ceil(2).min(m.prefilter_hits);
@@ -564,15 +565,15 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
                                 None => {
                                     if checks
                                         .iter()
-                                        .any(|&c| g.tree.count_within(&tf.apply(c), m.inlier_m) == 0)
+                                        .any(|&c| g.tree.count_within(&apply(c), m.inlier_m) == 0)
                                     {
                                         continue;
                                     }
-                                    cx.score(&tf) as f32
+                                    cx.score(&tf()) as f32
                                 }
                             };
                             if q >= floor {
-                                out.push((q as f64, tf));
+                                out.push((q as f64, tf()));
                                 // Keep memory bounded: only the best top_k can survive anyway.
                                 if out.len() >= 4 * m.top_k {
                                     keep_best(&mut out, m.top_k);
