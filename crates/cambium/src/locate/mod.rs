@@ -41,8 +41,8 @@ pub struct GlobalMap {
     /// The density (per m) of the map's DBHs by whole centimetre ([`dbh_code`]): the chance
     /// law of a neighbour's DBH.
     dbh_density: Vec<f64>,
-    /// "Is there a stem within r of here?" as a bitmap, for the matcher's quick tests; built on
-    /// first use for the radius asked.
+    /// The nearest stem's distance (up to r) and DBH per cell, with a bitmap of "a stem within
+    /// `close_m`", for the matcher's quick tests; built on first use for the radii asked.
     near: std::sync::Mutex<Option<std::sync::Arc<NearGrid>>>,
 }
 
@@ -71,8 +71,9 @@ impl GlobalMap {
         }
     }
 
-    /// The bitmap of cells within `r` of a stem (cached for the last radius asked); `None`
-    /// when the map's extent would make it too large (then the kd-tree answers).
+    /// The grid of the nearest stem within `r` and its bitmap of "within `close_m`" (cached for
+    /// the last pair of radii asked); `None` when the map's extent would make it too large (then
+    /// the kd-tree answers).
     pub(crate) fn near_grid(&self, r: f64, close_m: f64) -> Option<std::sync::Arc<NearGrid>> {
         let mut g = self.near.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(x) = g.as_ref().filter(|x| x.r == r && x.close_m == close_m) {
