@@ -7,7 +7,8 @@
 //! `ONLY=K` runs only the K-th method (0–3); `VERBOSE=1` lists each plot not solved within 3 m
 //! with the score the true pose gets (found when the true pose scores above the answer: a search
 //! failure, else a scoring one); `DIAG=PLOT` dumps that plot's stems against the global map under
-//! the true pose; `MARGINS=1` prints each plot's margin and whether it was right.
+//! the true pose; `MARGINS=1` prints each plot's margin, score, matches, stems and whether it was
+//! right.
 
 use cambium::locate::{locate, GlobalMap, LocateMethod, MatchKind, Prior, Stem, TreePs};
 use cambium_sim::stemmap::{self, AlsMapParams, StandParams, TlsMapParams};
@@ -125,9 +126,12 @@ fn main() {
             }
             if std::env::var("MARGINS").is_ok() {
                 println!(
-                    "M {} {:.2} {}",
+                    "M {} {:.2} {:.2} {} {} {}",
                     name,
                     r.score - r.second_score,
+                    r.score,
+                    r.matched,
+                    local.len(),
                     ((r.x - truth.x).hypot(r.y - truth.y) <= 3.0) as u8
                 );
             }

@@ -17,7 +17,8 @@
 //!    each match's posterior probability, iterated, the best-scoring step kept) and rescored.
 //!    The best is accepted when it matches at least `min_matched` stems and the best
 //!    *different* solution (more than `distinct_m` or `distinct_deg` away) scores `min_margin`
-//!    less (in log-likelihood): a plot whose few stems fit in several places gets
+//!    less (in log-likelihood; less margin for a best scoring beyond what chance alignments
+//!    reach, `margin_relief`): a plot whose few stems fit in several places gets
 //!    `no_solution` rather than a confident wrong answer.
 
 use super::{dbh_code, kabsch, GlobalMap, MatchPair, NearGrid, Prior, Rigid, Solution, Stem, DBH_UNKNOWN};
@@ -55,6 +56,15 @@ pub struct Consensus {
     /// scores are log-likelihood ratios, so this asks the best to be e⁵ ≈ 150 times likelier.
     /// (On 150 simulated plots without a prior over 400 ha, 4 let one wrong answer through.)
     pub min_margin: f64,
+    /// A wrong answer needs a chance alignment to outscore everything else: over a 400 ha search
+    /// the best chance alignment (the rival of a right answer) scores 9.1 in the median of 326
+    /// simulated plots, 11.8 at the 90th percentile, 12.6 at the 95th. Each nat the best scores
+    /// above `margin_relief.0` (12) lowers the margin needed by `margin_relief.1` (0.5), down to
+    /// `margin_relief.2` (2.5): a best that chance seldom reaches, with a rival close behind, is
+    /// the truth; a weak best is as likely the luckiest chance. (On 360 such plots: 313 right
+    /// and none wrong, against 309 with the fixed margin; from 10 instead of 12, 316 and one
+    /// wrong.)
+    pub margin_relief: (f64, f64, f64),
     pub distinct_m: f64,
     pub distinct_deg: f64,
     /// The best alignment must score at least this per local stem (0.2): an alignment that
@@ -96,6 +106,7 @@ impl Default for Consensus {
             max_pair_m: 30.0,
             min_matched: 5,
             min_margin: 5.0,
+            margin_relief: (12.0, 0.5, 2.5),
             distinct_m: 3.0,
             distinct_deg: 10.0,
             completeness: 0.65,
@@ -690,11 +701,11 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
             "weak: the best alignment scores {best_score:.1}, below {} per local stem",
             m.min_score_per_stem
         ));
-    } else if best_score - second < m.min_margin {
+    } else if best_score - second < needed_margin(m, best_score) {
         s.status = "no_solution";
         s.reason = Some(format!(
-            "ambiguous: a different alignment scores {second:.1} against the best's {best_score:.1} (margin {} needed)",
-            m.min_margin
+            "ambiguous: a different alignment scores {second:.1} against the best's {best_score:.1} (margin {:.1} needed)",
+            needed_margin(m, best_score)
         ));
     } else if let Some(p) = prior {
         if (best.t[0] - p.x).hypot(best.t[1] - p.y) > p.radius_m + m.inlier_m {
@@ -703,4 +714,10 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
         }
     }
     s
+}
+
+/// The margin over the best different alignment that a best scoring `best` needs.
+pub(crate) fn needed_margin(m: &Consensus, best: f64) -> f64 {
+    let (from, per_nat, floor) = m.margin_relief;
+    (m.min_margin - per_nat * (best - from).max(0.0)).max(floor.min(m.min_margin))
 }

@@ -247,3 +247,20 @@ fn dbh_chance_follows_the_maps_own_dbhs() {
     }]);
     assert_eq!(none.dbh_chance(30), 2.5);
 }
+
+#[test]
+fn the_margin_needed_falls_with_a_score_chance_seldom_reaches() {
+    let m = consensus::Consensus::default();
+    let need = |best: f64| consensus::needed_margin(&m, best);
+    // Up to 12 nats the full margin; half a nat less per nat above; never below 2.5.
+    assert_eq!(need(5.0), 5.0);
+    assert_eq!(need(12.0), 5.0);
+    assert!((need(14.0) - 4.0).abs() < 1e-12);
+    assert_eq!(need(40.0), 2.5);
+    // A floor above the margin never raises it.
+    let strict = consensus::Consensus {
+        min_margin: 2.0,
+        ..m.clone()
+    };
+    assert_eq!(consensus::needed_margin(&strict, 30.0), 2.0);
+}
