@@ -418,17 +418,12 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
     if near.len() < 10 {
         return None;
     }
-    // The visible side faces the scanner: the mean direction of the hits.
-    let (sx, sy) = near.iter().fold((0.0, 0.0), |(a, b), q| {
-        let n = q[0].hypot(q[1]).max(1e-12);
-        (a + q[0] / n, b + q[1] / n)
-    });
-    let resultant = sx.hypot(sy) / near.len() as f64;
-    // A one-sided view: hits within about a half circle (a full ring has a resultant near 0).
+    // The visible side faces the scanner: the mean direction of the hits. A one-sided view has
+    // its hits within about a half circle (a full ring has a resultant near 0).
+    let (m, resultant) = super::mean_direction(near.iter().copied())?;
     if resultant < 0.45 {
         return None;
     }
-    let m = [sx / sx.hypot(sy), sy / sx.hypot(sy)];
     let u = [-m[1], m[0]];
     let mut t: Vec<(f64, f64)> = near
         .iter()
