@@ -77,6 +77,38 @@ fn main() {
                 "seed {seed} {name:10} tops {:4} ref {:4} P {:.3} R {:.3} F1 {:.3} height RMSE {:.2} m bias {:+.2} m  {:.2} s",
                 rep.detected, rep.reference, rep.precision, rep.recall, rep.f1, rep.height.rmse, rep.height.bias, secs
             );
+            if k == 1 && env("DIAG", 0.0) > 0.0 {
+                // Each missed upper-canopy tree: its top against the highest point within 0.5 m
+                // of it (buried when that is well above), and the nearest detected top.
+                let rows = tops_as_rows(found.iter().filter(inside));
+                let hit: std::collections::HashSet<usize> = rep.pairs.iter().map(|p| p.reference).collect();
+                for (i, r) in s.reference.iter().enumerate() {
+                    if r.dbh_m != Some(1.0) || hit.contains(&i) || r.x.abs() > s.half || r.y.abs() > s.half {
+                        continue;
+                    }
+                    let th = r.height_m.unwrap();
+                    let mut above = f64::MIN;
+                    let mut own = f64::MIN;
+                    for j in 0..s.x.len() {
+                        let d = (s.x[j] - r.x).hypot(s.y[j] - r.y);
+                        if d < 0.5 {
+                            above = above.max(s.hag[j]);
+                        }
+                        if d < 1.5 {
+                            own = own.max(s.hag[j]);
+                        }
+                    }
+                    let near = rows
+                        .iter()
+                        .map(|t| ((t.x - r.x).hypot(t.y - r.y), t.height_m.unwrap()))
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                        .unwrap();
+                    println!(
+                        "  missed ({:6.1},{:6.1}) h {:5.1}  max within 0.5 m {:5.1}, 1.5 m {:5.1}; nearest top {:4.1} m away at {:5.1}",
+                        r.x, r.y, th, above, own, near.0, near.1
+                    );
+                }
+            }
             for (v, add) in sums[k]
                 .iter_mut()
                 .zip([rep.precision, rep.recall, rep.f1, rep.height.rmse])
