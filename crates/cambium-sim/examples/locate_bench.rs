@@ -8,7 +8,8 @@
 //! with the score the true pose gets (found when the true pose scores above the answer: a search
 //! failure, else a scoring one); `DIAG=PLOT` dumps that plot's stems against the global map under
 //! the true pose; `MARGINS=1` prints each plot's margin, score, matches, stems and whether it was
-//! right.
+//! right. `PRIOR_SCALE=F` brings the prior F times as close to the truth; `COMPASS=DEG` adds a
+//! heading prior off by up to DEG (the TreePS study's conditions: oriented scans, GNSS nearby).
 
 use cambium::locate::{locate, GlobalMap, LocateMethod, MatchKind, Prior, Stem, TreePs};
 use cambium_sim::stemmap::{self, AlsMapParams, StandParams, TlsMapParams};
@@ -97,12 +98,22 @@ fn main() {
                     height_m: None,
                 })
                 .collect();
+            // PRIOR_SCALE shrinks the prior's offset from the truth; COMPASS (deg) gives a heading
+            // prior off the true heading by up to that much (the study's TLS scans were oriented).
+            let scale = std::env::var("PRIOR_SCALE")
+                .ok()
+                .and_then(|v| v.parse::<f64>().ok())
+                .unwrap_or(1.0);
+            let compass = std::env::var("COMPASS").ok().and_then(|v| v.parse::<f64>().ok());
             let prior = Prior {
-                x: truth.prior_x,
-                y: truth.prior_y,
+                x: truth.x + scale * (truth.prior_x - truth.x),
+                y: truth.y + scale * (truth.prior_y - truth.y),
                 radius_m: 30.0,
-                heading_deg: None,
-                heading_tol_deg: 0.0,
+                heading_deg: compass.map(|c| {
+                    let u = ((truth.plot_id as f64 * 0.618_034) % 1.0) * 2.0 - 1.0;
+                    truth.heading_deg + c * u
+                }),
+                heading_tol_deg: compass.unwrap_or(0.0),
             };
             if std::env::var("DIAG").ok().and_then(|v| v.parse::<usize>().ok()) == Some(truth.plot_id) {
                 diag(local, &g, truth);
