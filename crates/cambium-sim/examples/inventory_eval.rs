@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -94,6 +94,10 @@ fn main() {
     }
     if std::env::var("TRUE_SCANNER").is_ok() && sensor == "tls" {
         params.scanners = Some(vec![[0.0, 0.0, g.scene.terrain.height(0.0, 0.0) + 1.5]]);
+    }
+    if std::env::var("NO_SCANNER").is_ok() {
+        // As `--scanner none`: the crowns' shapes alone say which tops were seen.
+        params.scanners = Some(Vec::new());
     }
     let res = inventory(&cloud, &params, &NoProgress).unwrap();
     for sp in &res.scanners {
