@@ -20,8 +20,10 @@ use std::path::PathBuf;
 /// With --platform tls, a slice seen from one side is measured across its silhouette (a
 /// calliper reading), which an elliptical stem errs on a third as much as the visible arc's
 /// curvature; and stems hidden at breast height (behind shrubs or other stems) but seen at
-/// 2.5–7 m are found in a second look, their DBH from that stem curve's line (noted). A height far off the stand's height–diameter curve, or a lower bound below it,
-/// is replaced by the curve's (height_source = curve).
+/// 2.5–7 m are found in a second look, their DBH from that stem curve's line (noted). A height
+/// far off the stand's height–diameter curve, a lower bound below it, or a crown with no treetop
+/// of its own above it (covered by a neighbour's) is replaced by the curve's
+/// (height_source = curve).
 ///
 /// Output columns: tree_id,x,y,z,dbh_m,height_m,lean_deg,n_points,n_slices,rmse_m,arc_coverage,
 /// circular_sd,dbh_se_m,top_seen,height_source,quality,note (x, y, z in the input's CRS; z is

@@ -240,7 +240,8 @@ pub struct Tree {
     pub top_seen: bool,
     /// Where the height comes from: `crown` (the highest voxel of the tree's segment),
     /// `treetop` (a CHM maximum on the stem's axis), `curve` (the stand's height–diameter
-    /// curve, when the measurement was far off it or a lower bound below it), or empty.
+    /// curve, when the measurement was far off it, a lower bound below it, or a crown with no
+    /// treetop of its own above it), or empty.
     pub height_source: &'static str,
     /// 0–1: agreement of slices, residuals and coverage.
     pub quality: f64,
