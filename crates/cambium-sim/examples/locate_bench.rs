@@ -68,6 +68,13 @@ fn main() {
     );
     eprintln!("global index built in {:.3} s", t1.elapsed().as_secs_f64());
     let only: Option<usize> = std::env::var("ONLY").ok().and_then(|v| v.parse().ok());
+    // PRIOR_SCALE shrinks the prior's offset from the truth; COMPASS (deg) gives a heading prior
+    // off the true heading by up to that much (the study's TLS scans were oriented).
+    let scale: f64 = std::env::var("PRIOR_SCALE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1.0);
+    let compass: Option<f64> = std::env::var("COMPASS").ok().and_then(|v| v.parse().ok());
     let methods: Vec<(&str, LocateMethod, bool)> = vec![
         ("consensus, prior", LocateMethod::default(), true),
         (
@@ -98,13 +105,6 @@ fn main() {
                     height_m: None,
                 })
                 .collect();
-            // PRIOR_SCALE shrinks the prior's offset from the truth; COMPASS (deg) gives a heading
-            // prior off the true heading by up to that much (the study's TLS scans were oriented).
-            let scale = std::env::var("PRIOR_SCALE")
-                .ok()
-                .and_then(|v| v.parse::<f64>().ok())
-                .unwrap_or(1.0);
-            let compass = std::env::var("COMPASS").ok().and_then(|v| v.parse::<f64>().ok());
             let prior = Prior {
                 x: truth.x + scale * (truth.prior_x - truth.x),
                 y: truth.y + scale * (truth.prior_y - truth.y),

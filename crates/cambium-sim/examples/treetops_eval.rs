@@ -72,7 +72,8 @@ fn main() {
                 min_dbh: 0.5,
                 plot: None,
             };
-            let rep = evaluate(&tops_as_rows(found.iter().filter(inside)), &s.reference, &p);
+            let rows = tops_as_rows(found.iter().filter(inside));
+            let rep = evaluate(&rows, &s.reference, &p);
             println!(
                 "seed {seed} {name:10} tops {:4} ref {:4} P {:.3} R {:.3} F1 {:.3} height RMSE {:.2} m bias {:+.2} m  {:.2} s",
                 rep.detected, rep.reference, rep.precision, rep.recall, rep.f1, rep.height.rmse, rep.height.bias, secs
@@ -80,7 +81,6 @@ fn main() {
             if k == 1 && env("DIAG", 0.0) > 0.0 {
                 // Each missed upper-canopy tree: its top against the highest point within 0.5 m
                 // of it (buried when that is well above), and the nearest detected top.
-                let rows = tops_as_rows(found.iter().filter(inside));
                 let hit: std::collections::HashSet<usize> = rep.pairs.iter().map(|p| p.reference).collect();
                 for (i, r) in s.reference.iter().enumerate() {
                     if r.dbh_m != Some(1.0) || hit.contains(&i) || r.x.abs() > s.half || r.y.abs() > s.half {

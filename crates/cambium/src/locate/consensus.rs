@@ -689,6 +689,7 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
             })
             .collect(),
     };
+    let needed = needed_margin(m, best_score);
     if n < m.min_matched {
         s.status = "no_solution";
         s.reason = Some(format!(
@@ -701,11 +702,10 @@ pub(super) fn locate(all: &[Stem], g: &GlobalMap, prior: Option<&Prior>, m: &Con
             "weak: the best alignment scores {best_score:.1}, below {} per local stem",
             m.min_score_per_stem
         ));
-    } else if best_score - second < needed_margin(m, best_score) {
+    } else if best_score - second < needed {
         s.status = "no_solution";
         s.reason = Some(format!(
-            "ambiguous: a different alignment scores {second:.1} against the best's {best_score:.1} (margin {:.1} needed)",
-            needed_margin(m, best_score)
+            "ambiguous: a different alignment scores {second:.1} against the best's {best_score:.1} (margin {needed:.1} needed)"
         ));
     } else if let Some(p) = prior {
         if (best.t[0] - p.x).hypot(best.t[1] - p.y) > p.radius_m + m.inlier_m {
