@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -73,6 +73,12 @@ fn main() {
         }
     };
     let mut params = params;
+    if std::env::var("OVAL_ARC").is_ok() {
+        params.oval_min_arc = Some(env("OVAL_ARC", 0.6)).filter(|a| *a > 0.0);
+    }
+    if std::env::var("PASS_MAX").is_ok() {
+        params.pass_max_s = Some(env("PASS_MAX", 5.0)).filter(|g| *g > 0.0);
+    }
     if std::env::var("PASS_GAP").is_ok() {
         params.pass_gap_s = Some(env("PASS_GAP", 2.0)).filter(|g| *g > 0.0);
     }
@@ -142,6 +148,12 @@ fn main() {
             d.height_source,
             d.note
         );
+        if std::env::var("SHAPE").is_ok() {
+            println!(
+                "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m",
+                t.kind, t.ellipticity, t.lean_deg, t.crown_base_m
+            );
+        }
     }
     if std::env::var("HDBG").is_ok() {
         // Heights off by over 2 m: whose points are at the top of the tree's crown segment.

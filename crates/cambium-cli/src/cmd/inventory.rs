@@ -58,6 +58,15 @@ pub struct Args {
     /// 0 fits one circle through all passes.
     #[arg(long, default_value_t = 2.0)]
     pub pass_gap: f64,
+    /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
+    /// own drift (SLAM drift changes over seconds). Shorter parts take out more drift but bias
+    /// diameters low (range noise on short arcs). 0: passes end only at time gaps.
+    #[arg(long, default_value_t = 0.0)]
+    pub pass_max: f64,
+    /// Measure every slice by a circle, also those that wrap round the stem (by default those
+    /// whose arc covers 60 % of it or more take an oval's tape diameter).
+    #[arg(long)]
+    pub no_oval: bool,
     /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top
     /// counts as seen only where the scanner saw open space above it. By default a single
     /// scan's position is found where its stems' lit sides face; `none` turns the test off.
@@ -99,6 +108,16 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         );
     }
     p.pass_gap_s = (a.pass_gap > 0.0).then_some(a.pass_gap);
+    if !(a.pass_max >= 0.0 && a.pass_max.is_finite()) {
+        bail!(
+            "--pass-max: expected 0 (no limit) or a duration in seconds, got {}",
+            a.pass_max
+        );
+    }
+    p.pass_max_s = (a.pass_max > 0.0).then_some(a.pass_max);
+    if a.no_oval {
+        p.oval_min_arc = None;
+    }
     if let Some(b) = &a.band {
         let (lo, hi) = pair(b, "--band")?;
         if !(lo >= 0.0 && hi > lo + 0.05 && hi < 10.0) {

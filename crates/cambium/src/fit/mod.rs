@@ -1,9 +1,12 @@
 //! Shape fitting shared by the pipeline stages; no knowledge of trees.
 
 pub mod circle;
+pub mod ellipse;
+mod lm;
 pub mod passes;
 
 pub use circle::{fit_circle, fit_circle_sampled, Circle, CircleFit, Ransac};
+pub use ellipse::{fit_oval, Oval};
 pub use passes::{fit_circle_passes, passes_by_time};
 
 /// Why a fit has no answer.

@@ -8,13 +8,15 @@
 //! cannot drag the radius: minimise Σᵢ (|pᵢ − c − δ_{k(i)}| − r)² / σₙ² + Σₖ |δₖ|² / σ_d² by
 //! Levenberg–Marquardt from the single circle.
 
+use super::lm::levenberg_marquardt;
 use crate::fit::FitError;
-use crate::linalg::solve_dense;
 
 /// Splits points into passes by their acquisition times: a pass ends where the time jumps by more
-/// than `gap` seconds (the stem was out of sight). Passes with fewer than `min_points` points join
-/// the pass nearest in time. Returns a pass index per point and the number of passes.
-pub fn passes_by_time(times: &[f64], gap: f64, min_points: usize) -> (Vec<usize>, usize) {
+/// than `gap` seconds (the stem was out of sight), and a pass longer than `max_len` seconds is cut
+/// into equal parts (drift changes while a stem stays in sight). Passes with fewer than
+/// `min_points` points join the pass nearest in time. Returns a pass index per point and the
+/// number of passes.
+pub fn passes_by_time(times: &[f64], gap: f64, max_len: f64, min_points: usize) -> (Vec<usize>, usize) {
     let n = times.len();
     if n == 0 || times.iter().any(|t| !t.is_finite()) {
         return (vec![0; n], usize::from(n > 0));
@@ -26,7 +28,25 @@ pub fn passes_by_time(times: &[f64], gap: f64, min_points: usize) -> (Vec<usize>
     let mut start = 0;
     for k in 1..=n {
         if k == n || times[order[k]] - times[order[k - 1]] > gap {
-            runs.push((start, k));
+            let (t0, t1) = (times[order[start]], times[order[k - 1]]);
+            let parts = if max_len > 0.0 {
+                ((t1 - t0) / max_len).ceil().clamp(1.0, 1e4) as usize
+            } else {
+                1
+            };
+            let mut s = start;
+            for j in 1..=parts {
+                let end_t = t0 + (t1 - t0) * j as f64 / parts as f64;
+                let e = if j == parts {
+                    k
+                } else {
+                    s + order[s..k].partition_point(|&i| times[i] <= end_t)
+                };
+                if e > s {
+                    runs.push((s, e));
+                    s = e;
+                }
+            }
             start = k;
         }
     }
@@ -66,7 +86,12 @@ pub fn passes_by_time(times: &[f64], gap: f64, min_points: usize) -> (Vec<usize>
 
 /// The shared radius and the centre of each pass (`pass[i]` < `n_passes` for every point),
 /// started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter about their
-/// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m).
+/// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). With `oval`,
+/// the passes also share the second harmonic of the radius (`fit::ellipse`), so that an oval
+/// stem's shape is not taken for offsets between passes that each see a different side of it.
+///
+/// The shared radius is biased low by range noise along the beams when each pass sees a short
+/// arc (`a_shared_free_radius_shrinks_under_beam_noise`): the shorter the passes, the more.
 pub fn fit_circle_passes(
     p: &[[f64; 2]],
     pass: &[usize],
@@ -74,14 +99,18 @@ pub fn fit_circle_passes(
     start: (f64, f64, f64),
     noise_sd: f64,
     drift_sd: f64,
+    oval: bool,
 ) -> Result<(f64, Vec<[f64; 2]>), FitError> {
     if p.len() != pass.len() || pass.iter().any(|&k| k >= n_passes) || n_passes == 0 {
         return Err(FitError::Degenerate("pass labels do not match the points".into()));
     }
-    if p.len() < 3 + n_passes {
+    // Parameters: centre (0, 1), radius (2), the harmonics (3, 4) when oval, then δₖ at
+    // nb + 2k, nb + 1 + 2k. Work about the start.
+    let nb = if oval { 5 } else { 3 };
+    if p.len() < nb + n_passes {
         return Err(FitError::TooFewPoints {
             got: p.len(),
-            need: 3 + n_passes,
+            need: nb + n_passes,
         });
     }
     if !(noise_sd > 0.0 && drift_sd > 0.0) {
@@ -89,76 +118,61 @@ pub fn fit_circle_passes(
             "noise and drift scales must be positive".into(),
         ));
     }
-    // Parameters: centre (0, 1), radius (2), then δₖ at 3 + 2k, 4 + 2k. Work about the start.
     let (x0, y0) = (start.0, start.1);
     let q: Vec<[f64; 2]> = p.iter().map(|v| [v[0] - x0, v[1] - y0]).collect();
-    let m = 3 + 2 * n_passes;
+    let m = nb + 2 * n_passes;
     let mut th = vec![0.0; m];
     th[2] = start.2;
     let w_prior = (noise_sd / drift_sd).powi(2);
-    let cost = |th: &[f64]| -> f64 {
-        let mut c = 0.0;
-        for (v, &k) in q.iter().zip(pass) {
-            let (dx, dy) = (v[0] - th[0] - th[3 + 2 * k], v[1] - th[1] - th[4 + 2 * k]);
-            c += ((dx * dx + dy * dy).sqrt() - th[2]).powi(2);
+    // Residual ρ − r(φ) of point v of pass k, and its gradient in (centre, r, harmonics, δₖ).
+    let residual = |th: &[f64], v: &[f64; 2], k: usize| -> (f64, [f64; 7]) {
+        let (dx, dy) = (v[0] - th[0] - th[nb + 2 * k], v[1] - th[1] - th[nb + 1 + 2 * k]);
+        let rho2 = (dx * dx + dy * dy).max(1e-24);
+        let rho = rho2.sqrt();
+        if !oval {
+            let (ux, uy) = (-dx / rho, -dy / rho);
+            return (rho - th[2], [ux, uy, -1.0, 0.0, 0.0, ux, uy]);
         }
-        c + w_prior * th[3..].iter().map(|d| d * d).sum::<f64>()
+        let phi = dy.atan2(dx);
+        let (s2, c2) = (2.0 * phi).sin_cos();
+        let r = th[2] + th[3] * c2 + th[4] * s2;
+        let dr = 2.0 * (-th[3] * s2 + th[4] * c2);
+        let (ux, uy) = (-dx / rho - dr * dy / rho2, -dy / rho + dr * dx / rho2);
+        (rho - r, [ux, uy, -1.0, -c2, -s2, ux, uy])
     };
-    let mut c = cost(&th);
-    let mut lambda = 1e-3;
-    for _ in 0..50 {
+    let cost = |th: &[f64]| -> f64 {
+        let c: f64 = q
+            .iter()
+            .zip(pass)
+            .map(|(v, &k)| residual(th, v, k).0.powi(2))
+            .sum();
+        c + w_prior * th[nb..].iter().map(|d| d * d).sum::<f64>()
+    };
+    let normal = |th: &[f64]| {
         let mut jtj = vec![0.0; m * m];
         let mut jte = vec![0.0; m];
         for (v, &k) in q.iter().zip(pass) {
-            let (dx, dy) = (v[0] - th[0] - th[3 + 2 * k], v[1] - th[1] - th[4 + 2 * k]);
-            let d = (dx * dx + dy * dy).sqrt().max(1e-12);
-            let e = d - th[2];
-            let (ux, uy) = (-dx / d, -dy / d);
-            let idx = [0, 1, 2, 3 + 2 * k, 4 + 2 * k];
-            let j = [ux, uy, -1.0, ux, uy];
-            for a in 0..5 {
+            let (e, j) = residual(th, v, k);
+            let idx = [0, 1, 2, 3, 4, nb + 2 * k, nb + 1 + 2 * k];
+            for a in (0..7).filter(|&a| oval || !(3..5).contains(&a)) {
                 jte[idx[a]] += j[a] * e;
-                for b in 0..5 {
+                for b in (0..7).filter(|&b| oval || !(3..5).contains(&b)) {
                     jtj[idx[a] * m + idx[b]] += j[a] * j[b];
                 }
             }
         }
-        for i in 3..m {
+        for i in nb..m {
             jtj[i * m + i] += w_prior;
             jte[i] += w_prior * th[i];
         }
-        let mut improved = false;
-        for _ in 0..10 {
-            let mut aug = jtj.clone();
-            for i in 0..m {
-                aug[i * m + i] *= 1.0 + lambda;
-                aug[i * m + i] += 1e-15;
-            }
-            let Some(step) = solve_dense(aug, jte.iter().map(|v| -v).collect(), m) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let nt: Vec<f64> = th.iter().zip(&step).map(|(a, b)| a + b).collect();
-            let nc = cost(&nt);
-            if nc < c {
-                let rel = (c - nc) / c.max(1e-300);
-                th = nt;
-                c = nc;
-                lambda = (lambda * 0.3).max(1e-12);
-                improved = rel > 1e-12;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    if !(th[2] > 0.0) || !th.iter().all(|v| v.is_finite()) {
+        (jtj, jte)
+    };
+    let th = levenberg_marquardt(th, 50, 1e-12, cost, normal);
+    if !(th[2] > 0.0) || !th.iter().all(|v| v.is_finite()) || (oval && th[3].hypot(th[4]) > 0.5 * th[2]) {
         return Err(FitError::Degenerate("the per-pass fit diverged".into()));
     }
     let centres = (0..n_passes)
-        .map(|k| [x0 + th[0] + th[3 + 2 * k], y0 + th[1] + th[4 + 2 * k]])
+        .map(|k| [x0 + th[0] + th[nb + 2 * k], y0 + th[1] + th[nb + 1 + 2 * k]])
         .collect();
     Ok((th[2], centres))
 }
@@ -188,7 +202,7 @@ mod tests {
         let pass: Vec<usize> = (0..240).map(|i| i / 120).collect();
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
         assert!(one.r > 0.16, "one circle through both arcs: {}", one.r);
-        let (r, c) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r, c) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
         assert!((r - 0.15).abs() < 0.002, "{r}");
         assert!(
             (c[0][0] - 0.02).abs() < 0.003 && (c[1][0] + 0.02).abs() < 0.003,
@@ -200,32 +214,76 @@ mod tests {
     fn one_pass_is_the_geometric_circle_and_a_short_arc_cannot_drag_the_radius() {
         let mut p = arc([0.3, -0.2], 0.2, 0.0, 6.0, 200, 0.003);
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
-        let (r, _) = fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r, _) =
+            fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
         assert!((r - one.r).abs() < 1e-6, "{r} vs {}", one.r);
         // A second pass of 12 points over 20° of arc, 1 cm noisier: the radius stays.
         let extra = arc([0.3, -0.2], 0.2, 2.0, 0.35, 12, 0.01);
         p.extend(extra);
         let pass: Vec<usize> = (0..p.len()).map(|i| usize::from(i >= 200)).collect();
-        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
         assert!((r2 - 0.2).abs() < 0.002, "{r2}");
     }
 
     #[test]
     fn passes_split_at_time_gaps_and_small_runs_join_their_neighbour() {
         let t = [0.0, 0.1, 0.2, 10.0, 10.1, 10.2, 10.3, 10.35, 30.0, 0.15];
-        let (pass, n) = passes_by_time(&t, 1.0, 3);
+        let (pass, n) = passes_by_time(&t, 1.0, 0.0, 3);
         assert_eq!(n, 2);
         assert_eq!(pass, vec![0, 0, 0, 1, 1, 1, 1, 1, 1, 0]);
-        assert_eq!(passes_by_time(&[], 1.0, 3), (vec![], 0));
-        assert_eq!(passes_by_time(&[f64::NAN, 1.0], 1.0, 3), (vec![0, 0], 1));
+        assert_eq!(passes_by_time(&[], 1.0, 0.0, 3), (vec![], 0));
+        assert_eq!(passes_by_time(&[f64::NAN, 1.0], 1.0, 0.0, 3), (vec![0, 0], 1));
+        // A stem in sight for 12 s with no gap, parts of at most 5 s: three parts of 4 s.
+        let t: Vec<f64> = (0..=120).map(|k| 0.1 * k as f64).collect();
+        let (pass, n) = passes_by_time(&t, 1.0, 5.0, 3);
+        assert_eq!(n, 3);
+        assert_eq!(
+            (pass[0], pass[40], pass[41], pass[80], pass[81], pass[120]),
+            (0, 0, 1, 1, 2, 2)
+        );
     }
 
     #[test]
     fn bad_labels_and_too_few_points_are_errors() {
         let p = arc([0.0, 0.0], 0.1, 0.0, 3.0, 10, 0.0);
-        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05).is_err());
+        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
+        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
+        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
+        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05, false).is_err());
+    }
+
+    #[test]
+    fn a_shared_free_radius_shrinks_under_beam_noise() {
+        // Twelve passes round a 20 cm stem, each seeing ±70° of it from its own side, with
+        // 1.1 cm range noise along its beams (not along the stem's normal), and no drift: each
+        // short arc looks more curved than it is. One circle through all passes is unbiased.
+        let mut rng = crate::rng::Stream::new(5);
+        let mut normal = move || {
+            (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (std::f64::consts::TAU * rng.uniform()).cos()
+        };
+        let (mut free_r, mut one_r) = (0.0, 0.0);
+        let (trials, n) = (100, 12);
+        for _ in 0..trials {
+            let (mut p, mut lab) = (Vec::new(), Vec::new());
+            for k in 0..n {
+                let v = (k as f64 * 30.0).to_radians();
+                for j in 0..30 {
+                    let a = v + (-70.0 + 140.0 * j as f64 / 29.0f64).to_radians();
+                    let e = 0.011 * normal();
+                    p.push([0.1 * a.cos() + e * v.cos(), 0.1 * a.sin() + e * v.sin()]);
+                    lab.push(k);
+                }
+            }
+            let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
+            let (r, _) =
+                fit_circle_passes(&p, &lab, n, (one.x, one.y, one.r), one.rmse, 0.05, false).unwrap();
+            free_r += r / trials as f64;
+            one_r += one.r / trials as f64;
+        }
+        assert!(
+            (one_r - 0.1).abs() < 0.0005,
+            "one circle through all passes: r {one_r}"
+        );
+        assert!(free_r < one_r - 0.002, "shared radius {free_r} vs {one_r}");
     }
 }

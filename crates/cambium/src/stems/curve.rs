@@ -6,7 +6,9 @@
 use super::detect::Candidate;
 use super::{push_note, Inventory};
 use crate::cloud::PointCloud;
-use crate::fit::{fit_circle, fit_circle_passes, fit_circle_sampled, passes_by_time, CircleFit, Ransac};
+use crate::fit::{
+    fit_circle, fit_circle_passes, fit_circle_sampled, fit_oval, passes_by_time, Circle, CircleFit, Ransac,
+};
 use crate::index::KdTree;
 
 /// A stem, in the local frame.
@@ -179,7 +181,7 @@ pub fn stem_curve(
                 .caliper
                 .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
                 .flatten();
-            let d = calliper.unwrap_or(2.0 * circle.r);
+            let d = calliper.unwrap_or_else(|| section_diameter(&pts, &circle, p));
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -306,11 +308,17 @@ pub fn stem_curve(
 /// Removes the offsets between the scanner's passes over a stem before its slices are measured.
 ///
 /// When the points carry GPS times, the stem's inliers are split into passes (time gaps of more
-/// than `pass_gap_s`); in each slice seen by two passes or more, one radius with a centre per pass
-/// is fitted (`fit_circle_passes`), and each pass's offset from the slice's centre is the median
-/// of those offsets over the slices — drift moves a pass's whole stem, not one slice. Each slice's
-/// points, moved back by their pass's offset, then take an ordinary geometric circle: the same
-/// freedom as before, so no extra noise bias, but no smear between passes either.
+/// than `pass_gap_s`, and parts of at most `pass_max_s`: drift changes while a stem stays in
+/// sight). In each slice seen by two passes or more, a centre per pass is fitted about the
+/// slice's one circle with its radius held (`fit_circle_passes`), and each pass's offset is the
+/// median of those offsets over the slices — drift moves a pass's whole stem, not one slice.
+/// Each slice's points, moved back by their pass's offset, then take an ordinary circle (or
+/// oval): the same freedom as before, so no extra noise bias, but no smear between passes either.
+///
+/// Parts of a pass (`pass_max_s`) see shorter arcs, and the shared radius of such arcs is biased
+/// low by range noise along the beams (`fit::passes`); with 5 s parts on the simulated MLS plots
+/// the drift left in falls but the stems come out 0.3–0.5 cm thin on average, so passes are cut
+/// only on request.
 fn correct_pass_drift(
     cloud: &PointCloud,
     hag: &[f64],
@@ -326,8 +334,8 @@ fn correct_pass_drift(
     all.sort_unstable();
     all.dedup();
     let t: Vec<f64> = all.iter().map(|&i| times[i]).collect();
-    let (labels, n_passes) = passes_by_time(&t, gap, 20);
-    if !(2..=16).contains(&n_passes) {
+    let (labels, n_passes) = passes_by_time(&t, gap, p.pass_max_s.unwrap_or(0.0), 20);
+    if !(2..=MAX_PASSES).contains(&n_passes) {
         return;
     }
     let pass_of = |i: usize| labels[all.binary_search(&i).expect("an inlier of a slice")];
@@ -337,18 +345,19 @@ fn correct_pass_drift(
     // Offsets of each pass in each slice that two passes or more see with 8 points or more.
     let mut offsets: Vec<Vec<[f64; 2]>> = vec![Vec::new(); n_passes];
     for s in slices.iter() {
-        let pts: Vec<[f64; 2]> = s.inliers.iter().map(|&i| plane(i, s.h)).collect();
-        let mut count = vec![0usize; n_passes];
         let lab: Vec<usize> = s.inliers.iter().map(|&i| pass_of(i)).collect();
+        let mut count = vec![0usize; n_passes];
         for &k in &lab {
             count[k] += 1;
         }
         if count.iter().filter(|&&c| c >= 8).count() < 2 {
             continue;
         }
+        let pts: Vec<[f64; 2]> = s.inliers.iter().map(|&i| plane(i, s.h)).collect();
         let Ok(one) = fit_circle(&pts, &CircleFit::Geometric) else {
             continue;
         };
+        let oval = p.oval_min_arc.is_some_and(|a| one.arc_coverage >= a);
         let Ok((_, centres)) = fit_circle_passes(
             &pts,
             &lab,
@@ -356,6 +365,7 @@ fn correct_pass_drift(
             (one.x, one.y, one.r),
             one.rmse.max(0.002),
             PASS_DRIFT_SD,
+            oval,
         ) else {
             continue;
         };
@@ -390,9 +400,39 @@ fn correct_pass_drift(
         if let Ok(c) = fit_circle(&pts, &CircleFit::Geometric) {
             // A refit far from the slice's circle has found something else.
             if (c.r - s.r).abs() <= 0.25 * s.r {
-                s.d = 2.0 * c.r;
+                s.d = section_diameter(&pts, &c, p);
             }
         }
+    }
+}
+
+/// Most passes over one stem whose offsets are estimated (a centre each, in a dense solve).
+const MAX_PASSES: usize = 64;
+
+/// A slice's diameter from its circle: the tape diameter of an oval fitted to the points near
+/// the circle when the circle wraps far enough round the stem (`Inventory::oval_min_arc`) and
+/// the oval stays close to it, the circle's diameter otherwise.
+fn section_diameter(pts: &[[f64; 2]], circle: &Circle, p: &Inventory) -> f64 {
+    let d = 2.0 * circle.r;
+    let Some(min_arc) = p.oval_min_arc else {
+        return d;
+    };
+    if circle.arc_coverage < min_arc {
+        return d;
+    }
+    // The oval's points reach a little beyond the circle's inlier band: an oval's sides lie
+    // up to (a − b)/2 off its mean circle.
+    let band = p.fit_threshold + 0.08 * circle.r;
+    let near: Vec<[f64; 2]> = pts
+        .iter()
+        .filter(|q| ((q[0] - circle.x).hypot(q[1] - circle.y) - circle.r).abs() <= band)
+        .copied()
+        .collect();
+    match fit_oval(&near, circle) {
+        Ok(o) if (o.tape_diameter() - d).abs() <= 0.1 * d && o.rmse <= circle.rmse.max(1e-4) * 1.5 => {
+            o.tape_diameter()
+        }
+        _ => d,
     }
 }
 

@@ -83,6 +83,11 @@ pub struct Inventory {
     /// on a stem share one line of sight; wrong for a moving sensor's many.
     #[serde(default)]
     pub caliper: bool,
+    /// Slices whose circle wraps at least this share of the stem (arc coverage) are measured by
+    /// an oval (`fit::fit_oval`: the radius to its second harmonic), whose tape diameter a
+    /// partial arc of an oval stem does not bias as it does a circle's; `None`: circles only.
+    #[serde(default = "default_oval_min_arc")]
+    pub oval_min_arc: Option<f64>,
     /// Look again for stems hidden at breast height but seen at 2.5–7 m (occluded by shrubs or
     /// other stems from a single scan position), their DBH from the stem curve's line.
     #[serde(default)]
@@ -94,6 +99,12 @@ pub struct Inventory {
     /// than this (s). `None` fits one circle through all passes.
     #[serde(default = "default_pass_gap")]
     pub pass_gap_s: Option<f64>,
+    /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
+    /// own offset, since SLAM drift changes over seconds; `None` (the default): passes end only
+    /// at time gaps. Shorter parts take out more drift but bias the diameters low (see
+    /// `curve::correct_pass_drift`).
+    #[serde(default)]
+    pub pass_max_s: Option<f64>,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
     /// `Platform::Tls`, a single scan's position is found where its stems' lit sides face
@@ -107,6 +118,10 @@ const TRIPOD_HEIGHT_M: f64 = 1.5;
 
 fn default_min_curve() -> (usize, f64) {
     (4, 0.7)
+}
+
+fn default_oval_min_arc() -> Option<f64> {
+    Some(0.6)
 }
 
 fn default_pass_gap() -> Option<f64> {
@@ -138,8 +153,10 @@ impl Inventory {
             normalized: false,
             min_curve: default_min_curve(),
             caliper: true,
+            oval_min_arc: default_oval_min_arc(),
             hidden_base: true,
             pass_gap_s: default_pass_gap(),
+            pass_max_s: None,
             scanners: None,
         }
     }
@@ -652,6 +669,62 @@ mod tests {
                 "one circle through both passes: DBH errors {without:?}"
             );
         }
+    }
+
+    #[test]
+    fn an_oval_stem_seen_round_three_quarters_keeps_its_tape_diameter() {
+        // Three upright stems, a/b = 1.12, seen over 260° (the far side hidden), range noise
+        // ±1.5 cm: a circle takes the curvature of the side it sees.
+        let stems: [(f64, f64, f64, f64); 3] = [
+            (0.0, 0.0, 0.13, 0.4),
+            (4.0, 1.0, 0.18, 1.3),
+            (-3.0, 3.5, 0.24, 2.2),
+        ];
+        let mut rng = crate::rng::Stream::new(3);
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        for &(x, y, r, turn) in &stems {
+            // The truth: the ellipse's perimeter over π (Ramanujan's second approximation).
+            let (a, b) = (r * 1.12 / 1.0566, r / 1.0566);
+            let h = ((a - b) / (a + b)).powi(2);
+            truth.push((a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt())));
+            for layer in 0..200 {
+                let z = 0.3 + 0.02 * layer as f64;
+                for k in 0..60 {
+                    let t = (turn + 1.0) + (260.0f64 * k as f64 / 60.0).to_radians();
+                    let (u, w) = (a * t.cos(), b * t.sin());
+                    let (ex, ey) = (u * turn.cos() - w * turn.sin(), u * turn.sin() + w * turn.cos());
+                    let f = 1.0 + 0.03 * (rng.uniform() - 0.5) / ex.hypot(ey);
+                    pts.push([x + f * ex, y + f * ey, z]);
+                }
+            }
+        }
+        let cloud = PointCloud::from_xyz(&pts);
+        let run = |oval: Option<f64>| {
+            let p = Inventory {
+                normalized: true,
+                oval_min_arc: oval,
+                ..Inventory::mls()
+            };
+            let res = inventory(&cloud, &p, &crate::io::NoProgress).unwrap();
+            assert_eq!(res.trees.len(), 3);
+            stems
+                .iter()
+                .zip(&truth)
+                .map(|(&(x, y, ..), d)| {
+                    let t = res.trees.iter().find(|t| (t.x - x).hypot(t.y - y) < 0.1).unwrap();
+                    t.dbh_m.unwrap() - d
+                })
+                .collect::<Vec<f64>>()
+        };
+        let oval = run(Some(0.6));
+        let circle = run(None);
+        let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(oval.iter().all(|e| e.abs() < 0.003), "oval: DBH errors {oval:?}");
+        assert!(
+            rms(&circle) > 2.0 * rms(&oval),
+            "circle {circle:?} vs oval {oval:?}"
+        );
     }
 
     #[test]
