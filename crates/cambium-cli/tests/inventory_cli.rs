@@ -156,10 +156,12 @@ fn bad_inventory_inputs_fail_clearly() {
         ));
     }
     std::fs::write(&bare, t).unwrap();
-    // A negative or NaN pass gap, a scan position that is not x,y,z.
+    // A negative or NaN pass gap or longest pass, a scan position that is not x,y,z.
     for gap in [
         "--pass-gap=-1",
         "--pass-gap=nan",
+        "--pass-max=-5",
+        "--pass-max=inf",
         "--scanner=1,2",
         "--scanner=1,2,nan",
     ] {
@@ -169,7 +171,15 @@ fn bad_inventory_inputs_fail_clearly() {
         assert!(err.contains(flag) && !err.contains("panicked"), "{err}");
         assert!(!out.exists());
     }
-    let (code, _, err) = cambium(&["inventory", s(&bare), "-o", s(&out), "-q"]);
+    let (code, _, err) = cambium(&[
+        "inventory",
+        s(&bare),
+        "-o",
+        s(&out),
+        "-q",
+        "--pass-max=5",
+        "--no-oval",
+    ]);
     assert_eq!(code, 0, "{err}");
     let table = std::fs::read_to_string(&out).unwrap();
     assert_eq!(table.lines().count(), 1, "just the header: {table}");
