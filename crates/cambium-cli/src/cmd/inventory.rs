@@ -59,9 +59,8 @@ pub struct Args {
     #[arg(long, default_value_t = 2.0)]
     pub pass_gap: f64,
     /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
-    /// own drift (SLAM drift changes over seconds). Shorter parts take out more drift but bias
-    /// diameters low (range noise on short arcs). 0: passes end only at time gaps.
-    #[arg(long, default_value_t = 0.0)]
+    /// own drift (SLAM drift changes over seconds). 0: passes end only at time gaps.
+    #[arg(long, default_value_t = 5.0)]
     pub pass_max: f64,
     /// Measure every slice by a circle, also those that wrap round the stem (by default those
     /// whose arc covers 60 % of it or more take an oval's tape diameter).

@@ -5,8 +5,16 @@
 //! of the arcs is then fitted to a smeared ring and errs by up to the drift (centimetres, on
 //! diameters measured to millimetres). Here the passes share the radius but each has its own
 //! centre c + δₖ, with a Gaussian prior δₖ ~ N(0, σ_d²) so that a pass that sees only a short arc
-//! cannot drag the radius: minimise Σᵢ (|pᵢ − c − δ_{k(i)}| − r)² / σₙ² + Σₖ |δₖ|² / σ_d² by
-//! Levenberg–Marquardt from the single circle.
+//! cannot drag the radius: minimise Σᵢ eᵢ² / σₙ² + Σₖ |δₖ|² / σ_d² by Levenberg–Marquardt from
+//! the single circle.
+//!
+//! The residual eᵢ is the range error: the distance along the pass's beams from the point to the
+//! circle. Range noise lies along the beams, and a pass sees its side of the stem from about one
+//! direction; measured across the circle instead (|pᵢ − c − δ| − r), the noise of each short arc
+//! reads as extra curvature and the shared radius comes out millimetres small — 3.7 mm on a 10 cm
+//! radius with twelve passes of ±70° at 1.1 cm noise (`the_shared_radius_holds_under_beam_noise`).
+//! Where a beam would meet the circle at more than acos 0.3 ≈ 73° from its normal the range error
+//! is ill-conditioned, and the distance across the circle over 0.3 stands in for it.
 
 use super::lm::levenberg_marquardt;
 use crate::fit::FitError;
@@ -86,12 +94,9 @@ pub fn passes_by_time(times: &[f64], gap: f64, max_len: f64, min_points: usize) 
 
 /// The shared radius and the centre of each pass (`pass[i]` < `n_passes` for every point),
 /// started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter about their
-/// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). With `oval`,
-/// the passes also share the second harmonic of the radius (`fit::ellipse`), so that an oval
-/// stem's shape is not taken for offsets between passes that each see a different side of it.
-///
-/// The shared radius is biased low by range noise along the beams when each pass sees a short
-/// arc (`a_shared_free_radius_shrinks_under_beam_noise`): the shorter the passes, the more.
+/// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). A pass's beams
+/// are taken to come from the mean direction of its points about the start; a pass that sees the
+/// stem all round (mean direction shorter than 0.3) is measured across the circle.
 pub fn fit_circle_passes(
     p: &[[f64; 2]],
     pass: &[usize],
@@ -99,18 +104,14 @@ pub fn fit_circle_passes(
     start: (f64, f64, f64),
     noise_sd: f64,
     drift_sd: f64,
-    oval: bool,
 ) -> Result<(f64, Vec<[f64; 2]>), FitError> {
     if p.len() != pass.len() || pass.iter().any(|&k| k >= n_passes) || n_passes == 0 {
         return Err(FitError::Degenerate("pass labels do not match the points".into()));
     }
-    // Parameters: centre (0, 1), radius (2), the harmonics (3, 4) when oval, then δₖ at
-    // nb + 2k, nb + 1 + 2k. Work about the start.
-    let nb = if oval { 5 } else { 3 };
-    if p.len() < nb + n_passes {
+    if p.len() < 3 + n_passes {
         return Err(FitError::TooFewPoints {
             got: p.len(),
-            need: nb + n_passes,
+            need: 3 + n_passes,
         });
     }
     if !(noise_sd > 0.0 && drift_sd > 0.0) {
@@ -118,27 +119,37 @@ pub fn fit_circle_passes(
             "noise and drift scales must be positive".into(),
         ));
     }
+    // Parameters: centre (0, 1), radius (2), then δₖ at 3 + 2k, 4 + 2k. Work about the start.
     let (x0, y0) = (start.0, start.1);
     let q: Vec<[f64; 2]> = p.iter().map(|v| [v[0] - x0, v[1] - y0]).collect();
-    let m = nb + 2 * n_passes;
+    let m = 3 + 2 * n_passes;
     let mut th = vec![0.0; m];
     th[2] = start.2;
     let w_prior = (noise_sd / drift_sd).powi(2);
-    // Residual ρ − r(φ) of point v of pass k, and its gradient in (centre, r, harmonics, δₖ).
-    let residual = |th: &[f64], v: &[f64; 2], k: usize| -> (f64, [f64; 7]) {
-        let (dx, dy) = (v[0] - th[0] - th[nb + 2 * k], v[1] - th[1] - th[nb + 1 + 2 * k]);
-        let rho2 = (dx * dx + dy * dy).max(1e-24);
-        let rho = rho2.sqrt();
-        if !oval {
-            let (ux, uy) = (-dx / rho, -dy / rho);
-            return (rho - th[2], [ux, uy, -1.0, 0.0, 0.0, ux, uy]);
+    let view = beam_directions(&q, pass, n_passes);
+    // Residual of point v of pass k, and its gradient in (centre, r, δₖ).
+    let residual = |th: &[f64], v: &[f64; 2], k: usize| -> (f64, [f64; 5]) {
+        let (dx, dy) = (v[0] - th[0] - th[3 + 2 * k], v[1] - th[1] - th[4 + 2 * k]);
+        let r = th[2];
+        let across = |scale: f64| {
+            let rho = (dx * dx + dy * dy).sqrt().max(1e-12);
+            let (ux, uy) = (-dx / rho / scale, -dy / rho / scale);
+            ((rho - r) / scale, [ux, uy, -1.0 / scale, ux, uy])
+        };
+        let Some(w) = view[k] else {
+            return across(1.0);
+        };
+        // Along the beam: the point is a + … from the foot of its lateral offset, the circle's
+        // near side √(r² − lateral²) from it.
+        let a = dx * w[0] + dy * w[1];
+        let lat = [dx - a * w[0], dy - a * w[1]];
+        let d = r * r - (lat[0] * lat[0] + lat[1] * lat[1]);
+        if a <= 0.0 || d < (MIN_BEAM_COS * r).powi(2) {
+            return across(MIN_BEAM_COS);
         }
-        let phi = dy.atan2(dx);
-        let (s2, c2) = (2.0 * phi).sin_cos();
-        let r = th[2] + th[3] * c2 + th[4] * s2;
-        let dr = 2.0 * (-th[3] * s2 + th[4] * c2);
-        let (ux, uy) = (-dx / rho - dr * dy / rho2, -dy / rho + dr * dx / rho2);
-        (rho - r, [ux, uy, -1.0, -c2, -s2, ux, uy])
+        let sd = d.sqrt();
+        let (ux, uy) = (-w[0] - lat[0] / sd, -w[1] - lat[1] / sd);
+        (a - sd, [ux, uy, -r / sd, ux, uy])
     };
     let cost = |th: &[f64]| -> f64 {
         let c: f64 = q
@@ -146,35 +157,55 @@ pub fn fit_circle_passes(
             .zip(pass)
             .map(|(v, &k)| residual(th, v, k).0.powi(2))
             .sum();
-        c + w_prior * th[nb..].iter().map(|d| d * d).sum::<f64>()
+        c + w_prior * th[3..].iter().map(|d| d * d).sum::<f64>()
     };
     let normal = |th: &[f64]| {
         let mut jtj = vec![0.0; m * m];
         let mut jte = vec![0.0; m];
         for (v, &k) in q.iter().zip(pass) {
             let (e, j) = residual(th, v, k);
-            let idx = [0, 1, 2, 3, 4, nb + 2 * k, nb + 1 + 2 * k];
-            for a in (0..7).filter(|&a| oval || !(3..5).contains(&a)) {
+            let idx = [0, 1, 2, 3 + 2 * k, 4 + 2 * k];
+            for a in 0..5 {
                 jte[idx[a]] += j[a] * e;
-                for b in (0..7).filter(|&b| oval || !(3..5).contains(&b)) {
+                for b in 0..5 {
                     jtj[idx[a] * m + idx[b]] += j[a] * j[b];
                 }
             }
         }
-        for i in nb..m {
+        for i in 3..m {
             jtj[i * m + i] += w_prior;
             jte[i] += w_prior * th[i];
         }
         (jtj, jte)
     };
     let th = levenberg_marquardt(th, 50, 1e-12, cost, normal);
-    if !(th[2] > 0.0) || !th.iter().all(|v| v.is_finite()) || (oval && th[3].hypot(th[4]) > 0.5 * th[2]) {
+    if !(th[2] > 0.0) || !th.iter().all(|v| v.is_finite()) {
         return Err(FitError::Degenerate("the per-pass fit diverged".into()));
     }
     let centres = (0..n_passes)
-        .map(|k| [x0 + th[0] + th[nb + 2 * k], y0 + th[1] + th[nb + 1 + 2 * k]])
+        .map(|k| [x0 + th[0] + th[3 + 2 * k], y0 + th[1] + th[4 + 2 * k]])
         .collect();
     Ok((th[2], centres))
+}
+
+/// Beams meeting the circle further than acos of this from its normal: range error replaced
+/// by the distance across the circle over it.
+const MIN_BEAM_COS: f64 = 0.3;
+
+/// Where each pass's beams come from: the mean unit direction of its points about the origin,
+/// `None` when that is shorter than 0.3 (the pass saw the stem all round).
+fn beam_directions(q: &[[f64; 2]], pass: &[usize], n_passes: usize) -> Vec<Option<[f64; 2]>> {
+    let mut sum = vec![[0.0f64; 3]; n_passes];
+    for (v, &k) in q.iter().zip(pass) {
+        let d = v[0].hypot(v[1]).max(1e-12);
+        sum[k] = [sum[k][0] + v[0] / d, sum[k][1] + v[1] / d, sum[k][2] + 1.0];
+    }
+    sum.iter()
+        .map(|&[x, y, n]| {
+            let len = x.hypot(y);
+            (n > 0.0 && len > 0.3 * n).then(|| [x / len, y / len])
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -202,7 +233,7 @@ mod tests {
         let pass: Vec<usize> = (0..240).map(|i| i / 120).collect();
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
         assert!(one.r > 0.16, "one circle through both arcs: {}", one.r);
-        let (r, c) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
+        let (r, c) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
         assert!((r - 0.15).abs() < 0.002, "{r}");
         assert!(
             (c[0][0] - 0.02).abs() < 0.003 && (c[1][0] + 0.02).abs() < 0.003,
@@ -214,14 +245,13 @@ mod tests {
     fn one_pass_is_the_geometric_circle_and_a_short_arc_cannot_drag_the_radius() {
         let mut p = arc([0.3, -0.2], 0.2, 0.0, 6.0, 200, 0.003);
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
-        let (r, _) =
-            fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
+        let (r, _) = fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
         assert!((r - one.r).abs() < 1e-6, "{r} vs {}", one.r);
         // A second pass of 12 points over 20° of arc, 1 cm noisier: the radius stays.
         let extra = arc([0.3, -0.2], 0.2, 2.0, 0.35, 12, 0.01);
         p.extend(extra);
         let pass: Vec<usize> = (0..p.len()).map(|i| usize::from(i >= 200)).collect();
-        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, false).unwrap();
+        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
         assert!((r2 - 0.2).abs() < 0.002, "{r2}");
     }
 
@@ -246,22 +276,21 @@ mod tests {
     #[test]
     fn bad_labels_and_too_few_points_are_errors() {
         let p = arc([0.0, 0.0], 0.1, 0.0, 3.0, 10, 0.0);
-        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
-        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
-        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05, false).is_err());
-        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05, false).is_err());
+        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
+        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
+        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
+        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05).is_err());
     }
 
     #[test]
-    fn a_shared_free_radius_shrinks_under_beam_noise() {
+    fn the_shared_radius_holds_under_beam_noise() {
         // Twelve passes round a 20 cm stem, each seeing ±70° of it from its own side, with
-        // 1.1 cm range noise along its beams (not along the stem's normal), and no drift: each
-        // short arc looks more curved than it is. One circle through all passes is unbiased.
+        // 1.1 cm range noise along its beams (not along the stem's normal), and no drift.
         let mut rng = crate::rng::Stream::new(5);
         let mut normal = move || {
             (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (std::f64::consts::TAU * rng.uniform()).cos()
         };
-        let (mut free_r, mut one_r) = (0.0, 0.0);
+        let (mut r_mean, mut one_r) = (0.0, 0.0);
         let (trials, n) = (100, 12);
         for _ in 0..trials {
             let (mut p, mut lab) = (Vec::new(), Vec::new());
@@ -275,15 +304,15 @@ mod tests {
                 }
             }
             let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
-            let (r, _) =
-                fit_circle_passes(&p, &lab, n, (one.x, one.y, one.r), one.rmse, 0.05, false).unwrap();
-            free_r += r / trials as f64;
+            let (r, _) = fit_circle_passes(&p, &lab, n, (one.x, one.y, one.r), one.rmse, 0.05).unwrap();
+            r_mean += r / trials as f64;
             one_r += one.r / trials as f64;
         }
         assert!(
             (one_r - 0.1).abs() < 0.0005,
             "one circle through all passes: r {one_r}"
         );
-        assert!(free_r < one_r - 0.002, "shared radius {free_r} vs {one_r}");
+        // Measured across the circle instead of along the beams: 0.0963.
+        assert!((r_mean - 0.1).abs() < 0.0005, "shared radius {r_mean}");
     }
 }

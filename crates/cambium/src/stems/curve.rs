@@ -315,10 +315,9 @@ pub fn stem_curve(
 /// Each slice's points, moved back by their pass's offset, then take an ordinary circle (or
 /// oval): the same freedom as before, so no extra noise bias, but no smear between passes either.
 ///
-/// Parts of a pass (`pass_max_s`) see shorter arcs, and the shared radius of such arcs is biased
-/// low by range noise along the beams (`fit::passes`); with 5 s parts on the simulated MLS plots
-/// the drift left in falls but the stems come out 0.3–0.5 cm thin on average, so passes are cut
-/// only on request.
+/// Parts of a pass see shorter arcs, whose shared radius is only unbiased because the passes'
+/// fit measures the range error along the beams (`fit::passes`): measured across the circle,
+/// 5 s parts made the simulated MLS stems 0.3–0.5 cm thin.
 fn correct_pass_drift(
     cloud: &PointCloud,
     hag: &[f64],
@@ -357,7 +356,6 @@ fn correct_pass_drift(
         let Ok(one) = fit_circle(&pts, &CircleFit::Geometric) else {
             continue;
         };
-        let oval = p.oval_min_arc.is_some_and(|a| one.arc_coverage >= a);
         let Ok((_, centres)) = fit_circle_passes(
             &pts,
             &lab,
@@ -365,7 +363,6 @@ fn correct_pass_drift(
             (one.x, one.y, one.r),
             one.rmse.max(0.002),
             PASS_DRIFT_SD,
-            oval,
         ) else {
             continue;
         };

@@ -100,10 +100,10 @@ pub struct Inventory {
     #[serde(default = "default_pass_gap")]
     pub pass_gap_s: Option<f64>,
     /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
-    /// own offset, since SLAM drift changes over seconds; `None` (the default): passes end only
-    /// at time gaps. Shorter parts take out more drift but bias the diameters low (see
-    /// `curve::correct_pass_drift`).
-    #[serde(default)]
+    /// own offset, since SLAM drift changes over seconds; `None`: passes end only at time gaps.
+    /// Default 5 s: on the simulated MLS plots DBH RMSE 0.70 → 0.56 cm against no parts (10 s:
+    /// 0.62 with the across-circle fit; shorter parts leave less drift but more noise).
+    #[serde(default = "default_pass_max")]
     pub pass_max_s: Option<f64>,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
@@ -122,6 +122,10 @@ fn default_min_curve() -> (usize, f64) {
 
 fn default_oval_min_arc() -> Option<f64> {
     Some(0.6)
+}
+
+fn default_pass_max() -> Option<f64> {
+    Some(5.0)
 }
 
 fn default_pass_gap() -> Option<f64> {
@@ -156,7 +160,7 @@ impl Inventory {
             oval_min_arc: default_oval_min_arc(),
             hidden_base: true,
             pass_gap_s: default_pass_gap(),
-            pass_max_s: None,
+            pass_max_s: default_pass_max(),
             scanners: None,
         }
     }
