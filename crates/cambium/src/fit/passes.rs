@@ -139,8 +139,8 @@ pub fn fit_circle_passes(
         let Some(w) = view[k] else {
             return across(1.0);
         };
-        // Along the beam: the point is a + … from the foot of its lateral offset, the circle's
-        // near side √(r² − lateral²) from it.
+        // Along the beam w the point lies a out from the foot of its lateral offset, the
+        // circle's near side √(r² − lateral²) out: the range error is the difference.
         let a = dx * w[0] + dy * w[1];
         let lat = [dx - a * w[0], dy - a * w[1]];
         let d = r * r - (lat[0] * lat[0] + lat[1] * lat[1]);

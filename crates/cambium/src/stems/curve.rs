@@ -309,9 +309,9 @@ pub fn stem_curve(
 ///
 /// When the points carry GPS times, the stem's inliers are split into passes (time gaps of more
 /// than `pass_gap_s`, and parts of at most `pass_max_s`: drift changes while a stem stays in
-/// sight). In each slice seen by two passes or more, a centre per pass is fitted about the
-/// slice's one circle with its radius held (`fit_circle_passes`), and each pass's offset is the
-/// median of those offsets over the slices — drift moves a pass's whole stem, not one slice.
+/// sight). In each slice seen by two passes or more, one radius with a centre per pass is fitted
+/// (`fit_circle_passes`), and each pass's offset from the slice's circle is the median of those
+/// offsets over the slices — drift moves a pass's whole stem, not one slice.
 /// Each slice's points, moved back by their pass's offset, then take an ordinary circle (or
 /// oval): the same freedom as before, so no extra noise bias, but no smear between passes either.
 ///

@@ -101,8 +101,8 @@ pub struct Inventory {
     pub pass_gap_s: Option<f64>,
     /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
     /// own offset, since SLAM drift changes over seconds; `None`: passes end only at time gaps.
-    /// Default 5 s: on the simulated MLS plots DBH RMSE 0.70 → 0.56 cm against no parts (10 s:
-    /// 0.62 with the across-circle fit; shorter parts leave less drift but more noise).
+    /// Default 5 s: on the simulated MLS plots (drift up to 3 cm over 20–60 s) DBH RMSE 0.56 cm,
+    /// 0.70 with no parts; shorter parts leave less drift in but each sees less of the stem.
     #[serde(default = "default_pass_max")]
     pub pass_max_s: Option<f64>,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
@@ -677,7 +677,7 @@ mod tests {
 
     #[test]
     fn an_oval_stem_seen_round_three_quarters_keeps_its_tape_diameter() {
-        // Three upright stems, a/b = 1.12, seen over 260° (the far side hidden), range noise
+        // Three upright stems, a/b = 1.12, seen over 260° (the far side hidden), radial noise
         // ±1.5 cm: a circle takes the curvature of the side it sees.
         let stems: [(f64, f64, f64, f64); 3] = [
             (0.0, 0.0, 0.13, 0.4),
