@@ -186,6 +186,23 @@ pub fn horn_rotation(a: &[[f64; 3]], b: &[[f64; 3]], scale: bool) -> Option<(Mat
     Some((r, sc, t))
 }
 
+/// The mean direction of 2D offsets (from a stem's axis, a circle's centre), and the length of
+/// the mean of their unit vectors (1 when all point one way, near 0 for offsets all around): the
+/// side a scanner saw and how one-sided the view was. `None` without offsets or with a zero mean.
+pub(crate) fn mean_direction(offsets: impl IntoIterator<Item = [f64; 2]>) -> Option<([f64; 2], f64)> {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for [dx, dy] in offsets {
+        let len = dx.hypot(dy);
+        if len > 1e-12 {
+            sx += dx / len;
+            sy += dy / len;
+        }
+        n += 1;
+    }
+    let r = sx.hypot(sy);
+    (n > 0 && r > 0.0).then(|| ([sx / r, sy / r], r / n as f64))
+}
+
 /// Solves the 6×6 system A x = b by Gaussian elimination with partial pivoting; `None` when a
 /// pivot falls below 1e-12.
 pub fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> Option<[f64; 6]> {

@@ -18,6 +18,7 @@
 
 use super::lm::levenberg_marquardt;
 use crate::fit::FitError;
+use crate::linalg::mean_direction;
 
 /// Splits points into passes by their acquisition times: a pass ends where the time jumps by more
 /// than `gap` seconds (the stem was out of sight), and a pass longer than `max_len` seconds is cut
@@ -192,19 +193,16 @@ pub fn fit_circle_passes(
 /// by the distance across the circle over it.
 const MIN_BEAM_COS: f64 = 0.3;
 
-/// Where each pass's beams come from: the mean unit direction of its points about the origin,
-/// `None` when that is shorter than 0.3 (the pass saw the stem all round).
+/// Where each pass's beams come from: the mean direction of its points about the origin, `None`
+/// when the mean unit vector is shorter than 0.3 (the pass saw the stem all round).
 fn beam_directions(q: &[[f64; 2]], pass: &[usize], n_passes: usize) -> Vec<Option<[f64; 2]>> {
-    let mut sum = vec![[0.0f64; 3]; n_passes];
+    let mut of_pass: Vec<Vec<[f64; 2]>> = vec![Vec::new(); n_passes];
     for (v, &k) in q.iter().zip(pass) {
-        let d = v[0].hypot(v[1]).max(1e-12);
-        sum[k] = [sum[k][0] + v[0] / d, sum[k][1] + v[1] / d, sum[k][2] + 1.0];
+        of_pass[k].push(*v);
     }
-    sum.iter()
-        .map(|&[x, y, n]| {
-            let len = x.hypot(y);
-            (n > 0.0 && len > 0.3 * n).then(|| [x / len, y / len])
-        })
+    of_pass
+        .into_iter()
+        .map(|pts| mean_direction(pts).and_then(|(w, resultant)| (resultant > 0.3).then_some(w)))
         .collect()
 }
 

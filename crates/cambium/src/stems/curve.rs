@@ -181,7 +181,14 @@ pub fn stem_curve(
                 .caliper
                 .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
                 .flatten();
-            let d = calliper.unwrap_or_else(|| section_diameter(&pts, &circle, p));
+            // Only the last axis pass's slices are kept: the oval is fitted there alone.
+            let d = calliper.unwrap_or_else(|| {
+                if pass == 2 {
+                    section_diameter(&pts, &circle, p)
+                } else {
+                    2.0 * circle.r
+                }
+            });
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -457,7 +464,7 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
     }
     // The visible side faces the scanner: the mean direction of the hits. A one-sided view has
     // its hits within about a half circle (a full ring has a resultant near 0).
-    let (m, resultant) = super::mean_direction(near.iter().copied())?;
+    let (m, resultant) = crate::linalg::mean_direction(near.iter().copied())?;
     if resultant < 0.45 {
         return None;
     }

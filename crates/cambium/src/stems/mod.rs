@@ -379,30 +379,13 @@ fn lit_sides(
                     cloud.y[i] - origin[1] - s.y - s.slope_y * dh,
                 ]
             });
-            let (toward, resultant) = mean_direction(offsets)?;
+            let (toward, resultant) = crate::linalg::mean_direction(offsets)?;
             (s.points.len() >= 10 && resultant >= 0.45).then_some(visibility::LitSide {
                 centre: [s.x, s.y],
                 toward,
             })
         })
         .collect()
-}
-
-/// The mean direction of offsets from a stem's axis, and the length of the mean of their unit
-/// vectors (1 when all point one way, near 0 for hits all around): the side a scanner saw and
-/// how one-sided the view was. `None` without offsets or with a zero mean.
-pub(crate) fn mean_direction(offsets: impl IntoIterator<Item = [f64; 2]>) -> Option<([f64; 2], f64)> {
-    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
-    for [dx, dy] in offsets {
-        let len = dx.hypot(dy);
-        if len > 1e-12 {
-            sx += dx / len;
-            sy += dy / len;
-        }
-        n += 1;
-    }
-    let r = sx.hypot(sy);
-    (n > 0 && r > 0.0).then(|| ([sx / r, sy / r], r / n as f64))
 }
 
 /// Runs the whole inventory on a raw (unclassified) cloud.
