@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -150,8 +150,61 @@ fn main() {
         );
         if std::env::var("SHAPE").is_ok() {
             println!(
-                "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m",
-                t.kind, t.ellipticity, t.lean_deg, t.crown_base_m
+                "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m crown radius {:.1} m",
+                t.kind, t.ellipticity, t.lean_deg, t.crown_base_m, t.crown_radius_m
+            );
+        }
+    }
+    if std::env::var("ORACLE").is_ok() {
+        // Each tree's highest point by the simulator's own labels: what a perfect segmentation gives.
+        let ids = cloud
+            .extra("tree_id")
+            .map(|c| c.values.clone())
+            .unwrap_or_default();
+        let mut top: std::collections::HashMap<u32, f64> = Default::default();
+        for i in 0..cloud.len() {
+            let e = top.entry(ids[i] as u32).or_insert(f64::MIN);
+            *e = e.max(res.height_above_ground[i]);
+        }
+        let (mut s2, mut n) = (0.0, 0);
+        for pr in &r.pairs {
+            let t = &g.trees[pr.reference];
+            if let Some(h) = top.get(&t.tree_id) {
+                s2 += (h - t.height_m).powi(2);
+                n += 1;
+                eprintln!("ORACLE true {} h {:.2} oracle {:.2}", t.tree_id, t.height_m, h);
+            }
+        }
+        eprintln!("ORACLE rmse {:.2} m over {n}", (s2 / n as f64).sqrt());
+        // For each true tree: who owns its top 2 m of points (detected id -> true id).
+        let det2true: std::collections::HashMap<u32, u32> = r
+            .pairs
+            .iter()
+            .map(|pr| (res.trees[pr.detected].tree_id, g.trees[pr.reference].tree_id))
+            .collect();
+        for pr in &r.pairs {
+            let t = &g.trees[pr.reference];
+            let d = &res.trees[pr.detected];
+            let Some(&h) = top.get(&t.tree_id) else { continue };
+            let mut owners: std::collections::BTreeMap<i64, usize> = Default::default();
+            for i in 0..cloud.len() {
+                if ids[i] as u32 == t.tree_id && res.height_above_ground[i] >= h - 2.0 {
+                    let l = res.tree_of[i];
+                    let key = if l == 0 {
+                        -1
+                    } else {
+                        det2true.get(&l).map_or(-(l as i64) - 1000, |v| *v as i64)
+                    };
+                    *owners.entry(key).or_default() += 1;
+                }
+            }
+            eprintln!(
+                "OWN true {} det {} h {:.1} est {:.1} owners of top 2 m {:?}",
+                t.tree_id,
+                d.tree_id,
+                t.height_m,
+                d.height_m.unwrap_or(f64::NAN),
+                owners
             );
         }
     }

@@ -212,8 +212,17 @@ pub fn segment(
     Heights { trees, point_tree }
 }
 
+/// How far (m) a treetop at height `h` may stand from its stem's axis, extended with the
+/// fitted lean: 1 m for the crown's own asymmetry plus 4 % of the height (2.3°) for the
+/// lean's error. On simulated MLS plots (seeds 11–15) every stem's own top stood within
+/// 1.93 m of its axis and every second maximum of a neighbour's crown taken instead lay
+/// 2.2–3.2 m out; the reach of 1 m + 8 % used before took six of them, up to 7 m too high.
+fn treetop_reach(h: f64) -> f64 {
+    1.0 + 0.04 * h
+}
+
 /// Sets heights from treetops of the canopy height model: each local maximum goes to the stem
-/// whose axis, extended to the top's height, passes nearest (within 1 m + 8 % of the height),
+/// whose axis, extended to the top's height, passes nearest (within [`treetop_reach`]),
 /// closest pairs first, one top a stem. Occlusion inside a crown often cuts the voxel graph
 /// between a stem and its own top; the CHM still sees the top, and the axis says whose it is.
 pub fn heights_from_treetops(
@@ -243,7 +252,7 @@ pub fn heights_from_treetops(
         for (si, a) in axes.iter().enumerate() {
             let (ax, ay) = (a.x + a.slope_x * (t.h - 1.3), a.y + a.slope_y * (t.h - 1.3));
             let d = (t.x - ax).hypot(t.y - ay);
-            if d <= 1.0 + 0.08 * t.h {
+            if d <= treetop_reach(t.h) {
                 pairs.push((d, si, ti));
             }
         }
@@ -267,11 +276,12 @@ pub fn heights_from_treetops(
 /// Settles each tree's height between its two answers with the stand's own height–diameter
 /// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
 /// H = a + b ln(DBH) is fitted robustly to the reliable trees, and a tree whose answers disagree,
-/// or that has only one, takes the answer nearest the curve. A tree with no treetop of its own
+/// or that has only one, takes the answer nearest the curve; its own treetop, once chosen and
+/// if below the curve, is not replaced by it. A tree with no treetop of its own
 /// (a neighbour's crown covers it) whose crown reaches above the curve takes the curve: the
 /// graph climbs into the covering crown (on simulated MLS plots, seeds 11–15, this brought the
-/// height RMSE from 1.75 m to 1.20 m on average). When even that is off the curve by
-/// more than three robust standard deviations, or is a lower bound (top not seen) below it, the
+/// height RMSE from 1.75 m to 1.20 m on average). When the answer, unless it is the tree's own
+/// treetop, is off the curve by more than three robust standard deviations, or is a lower bound (top not seen) below it, the
 /// tree takes the curve's height, marked as modelled — as an inventory predicts the heights of
 /// trees it could not measure from its height–diameter model. With fewer than 8 reliable trees,
 /// the treetop wins over the graph and nothing is modelled.
@@ -331,8 +341,12 @@ pub fn settle_with_stand_curve(
             t.modelled = true;
             t.top_seen = false;
             t.note = Some("crown top above the stand's height–diameter curve with no treetop of its own: the curve's used");
-        } else if (measured - pred).abs() > 3.0 * sd {
+        } else if (measured - pred).abs() > 3.0 * sd && (t.from_top != Some(measured) || measured > pred) {
             // Neither answer is credible: a neighbour's crown above, or a gap in the graph.
+            // A treetop of the tree's own below the curve stays: a maximum of the canopy
+            // model over the axis is the top of whatever stands there, and had this tree been
+            // taller, its top would have been that maximum. One far above may be a taller
+            // neighbour's top that leans over it.
             t.height = Some(pred);
             t.modelled = true;
             t.top_seen = false;
@@ -471,6 +485,12 @@ mod tests {
         // A crown above the curve with no treetop of its own, however close: the curve.
         dbh.push(Some(0.22));
         trees.push(measured(curve(0.22) + 1.0, None, true));
+        // Its own treetop, 8 m under the curve and the crown's answer further off: the
+        // treetop. 8 m over it, a neighbour's top may lean over the axis: the curve.
+        dbh.push(Some(0.28));
+        trees.push(measured(curve(0.28) + 10.0, Some(curve(0.28) - 8.0), true));
+        dbh.push(Some(0.29));
+        trees.push(measured(curve(0.29) - 10.0, Some(curve(0.29) + 8.0), true));
         let mut h = Heights {
             trees,
             point_tree: Vec::new(),
@@ -496,5 +516,64 @@ mod tests {
             covered.modelled && !covered.top_seen && (covered.height.unwrap() - curve(0.22)).abs() < 0.5,
             "{covered:?}"
         );
+        let own = &h.trees[14];
+        assert!(
+            !own.modelled && own.top_seen && own.height == Some(curve(0.28) - 8.0),
+            "{own:?}"
+        );
+        let over = &h.trees[15];
+        assert!(
+            over.modelled && (over.height.unwrap() - curve(0.29)).abs() < 0.5,
+            "{over:?}"
+        );
+    }
+
+    /// A cone of crown points with its apex at `apex`, 4 m deep and 2 m wide at the base.
+    fn cone(apex: [f64; 3]) -> Vec<[f64; 3]> {
+        let mut pts = Vec::new();
+        for k in 0..40 {
+            let depth = 0.1 * k as f64;
+            for j in 0..24 {
+                let a = j as f64 * std::f64::consts::TAU / 24.0;
+                let r = 0.5 * depth;
+                pts.push([apex[0] + r * a.cos(), apex[1] + r * a.sin(), apex[2] - depth]);
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn a_treetop_goes_to_the_stem_below_it_but_not_to_one_beside_it() {
+        // Two upright stems 6 m apart; one crown, 25 m high, 1.5 m from the first and 4.5 m
+        // from the second; the second's own crown, 20 m high, 2.4 m out: beyond 1 m + 4 %.
+        let axes = [
+            Axis {
+                x: 0.0,
+                y: 0.0,
+                slope_x: 0.0,
+                slope_y: 0.0,
+                r: 0.15,
+            },
+            Axis {
+                x: 6.0,
+                y: 0.0,
+                slope_x: 0.0,
+                slope_y: 0.0,
+                r: 0.15,
+            },
+        ];
+        let mut pts = cone([1.5, 0.0, 25.0]);
+        pts.extend(cone([6.0, 2.4, 20.0]));
+        let cloud = PointCloud::from_xyz(&pts);
+        let hag: Vec<f64> = pts.iter().map(|p| p[2]).collect();
+        let mut h = Heights {
+            trees: vec![TreeHeight::default(); 2],
+            point_tree: Vec::new(),
+        };
+        heights_from_treetops(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0], &mut h);
+        let first = h.trees[0].from_top.expect("the first stem's top");
+        assert!((first - 25.0).abs() < 0.01, "{first}");
+        assert_eq!(h.trees[1].from_top, None, "{:?}", h.trees[1]);
+        assert!((treetop_reach(20.0) - 1.8).abs() < 1e-12);
     }
 }
