@@ -155,7 +155,7 @@ fn main() {
             );
         }
     }
-    if std::env::var("ORACLE").is_ok() {
+    if std::env::var("ORACLE").is_ok() && cloud.extra("tree_id").is_some() {
         // Each tree's highest point by the simulator's own labels: what a perfect segmentation gives.
         let ids = cloud
             .extra("tree_id")

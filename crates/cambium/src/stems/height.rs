@@ -276,15 +276,15 @@ pub fn heights_from_treetops(
 /// Settles each tree's height between its two answers with the stand's own height–diameter
 /// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
 /// H = a + b ln(DBH) is fitted robustly to the reliable trees, and a tree whose answers disagree,
-/// or that has only one, takes the answer nearest the curve; its own treetop, once chosen and
-/// if below the curve, is not replaced by it. A tree with no treetop of its own
+/// or that has only one, takes the answer nearest the curve. A tree with no treetop of its own
 /// (a neighbour's crown covers it) whose crown reaches above the curve takes the curve: the
 /// graph climbs into the covering crown (on simulated MLS plots, seeds 11–15, this brought the
-/// height RMSE from 1.75 m to 1.20 m on average). When the answer, unless it is the tree's own
-/// treetop, is off the curve by more than three robust standard deviations, or is a lower bound (top not seen) below it, the
-/// tree takes the curve's height, marked as modelled — as an inventory predicts the heights of
-/// trees it could not measure from its height–diameter model. With fewer than 8 reliable trees,
-/// the treetop wins over the graph and nothing is modelled.
+/// height RMSE from 1.75 m to 1.20 m on average). When the answer is off the curve by more
+/// than three robust standard deviations — unless it is the tree's own treetop below the
+/// curve — or is a lower bound (top not seen) below it, the tree takes the curve's height,
+/// marked as modelled — as an inventory predicts the heights of trees it could not measure
+/// from its height–diameter model. With fewer than 8 reliable trees, the treetop wins over the
+/// graph and nothing is modelled.
 ///
 /// `in_sight(k, h)` says whether the scanner saw the space above tree k's top at height h
 /// (`None` when no scan position is known): then it, not the shape of the crown's top, decides
