@@ -628,24 +628,30 @@ mod tests {
         (cloud, stems.to_vec())
     }
 
+    /// The inventory's DBH error for each stem of `truth` (x, y, diameter), all of them found.
+    fn dbh_errors(cloud: &PointCloud, p: &Inventory, truth: &[(f64, f64, f64)]) -> Vec<f64> {
+        let res = inventory(cloud, p, &crate::io::NoProgress).unwrap();
+        assert_eq!(res.trees.len(), truth.len());
+        truth
+            .iter()
+            .map(|&(x, y, d)| {
+                let t = res.trees.iter().find(|t| (t.x - x).hypot(t.y - y) < 0.1).unwrap();
+                t.dbh_m.unwrap() - d
+            })
+            .collect()
+    }
+
     #[test]
     fn passes_offset_by_drift_keep_their_stems_diameters() {
         let (cloud, stems) = two_pass_stems();
+        let truth: Vec<(f64, f64, f64)> = stems.iter().map(|&(x, y, r)| (x, y, 2.0 * r)).collect();
         let run = |gap: Option<f64>| {
             let p = Inventory {
                 normalized: true,
                 pass_gap_s: gap,
                 ..Inventory::mls()
             };
-            let res = inventory(&cloud, &p, &crate::io::NoProgress).unwrap();
-            assert_eq!(res.trees.len(), 3);
-            stems
-                .iter()
-                .map(|&(x, y, r)| {
-                    let t = res.trees.iter().find(|t| (t.x - x).hypot(t.y - y) < 0.1).unwrap();
-                    t.dbh_m.unwrap() - 2.0 * r
-                })
-                .collect::<Vec<f64>>()
+            dbh_errors(&cloud, &p, &truth)
         };
         let with = run(Some(2.0));
         let without = run(None);
@@ -687,22 +693,18 @@ mod tests {
             }
         }
         let cloud = PointCloud::from_xyz(&pts);
+        let truth: Vec<(f64, f64, f64)> = stems
+            .iter()
+            .zip(&truth)
+            .map(|(&(x, y, ..), &d)| (x, y, d))
+            .collect();
         let run = |oval: Option<f64>| {
             let p = Inventory {
                 normalized: true,
                 oval_min_arc: oval,
                 ..Inventory::mls()
             };
-            let res = inventory(&cloud, &p, &crate::io::NoProgress).unwrap();
-            assert_eq!(res.trees.len(), 3);
-            stems
-                .iter()
-                .zip(&truth)
-                .map(|(&(x, y, ..), d)| {
-                    let t = res.trees.iter().find(|t| (t.x - x).hypot(t.y - y) < 0.1).unwrap();
-                    t.dbh_m.unwrap() - d
-                })
-                .collect::<Vec<f64>>()
+            dbh_errors(&cloud, &p, &truth)
         };
         let oval = run(Some(0.6));
         let circle = run(None);
