@@ -23,23 +23,29 @@ fn col(h: &[String], name: &str) -> usize {
         .unwrap_or_else(|| panic!("no {name} in {h:?}"))
 }
 
-#[test]
-fn from_an_als_cloud_to_crowns_dbh_and_biomass() {
-    let d = tempfile::tempdir().unwrap();
-    let pre = d.path().join("als");
-    let (code, _, err) = cambium(&[
+/// A simulated 40 m ALS plot: DIR/als.laz and DIR/als_truth.csv.
+fn simulate_als(dir: &Path, seed: u64) {
+    let pre = dir.join("als");
+    let seed = seed.to_string();
+    let args = [
         "simulate",
         "--sensor",
         "als",
         "--plot-size",
         "40",
         "--seed",
-        "4",
+        &seed,
         "-q",
         "-o",
-        pre.to_str().unwrap(),
-    ]);
+    ];
+    let (code, _, err) = cambium(&[&args[..], &[pre.to_str().unwrap()]].concat());
     assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn from_an_als_cloud_to_crowns_dbh_and_biomass() {
+    let d = tempfile::tempdir().unwrap();
+    simulate_als(d.path(), 4);
     let laz = d.path().join("als.laz");
     let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
 
@@ -316,4 +322,54 @@ fn canopy_commands_refuse_bad_input() {
     let (code, _, err) = cambium(&["treetops", &p("far.xyz"), "-o", &p("t.csv"), "--ws", "0"]);
     assert_eq!(code, 1);
     assert!(err.contains("--ws"), "{err}");
+}
+
+/// A LAS/LAZ file is read as a stream (memory: the grid, not the cloud); the same cloud as a
+/// PLY file is read whole. Both must give the same treetops, raw (terrain from the ground
+/// class, in the same pass) and normalised.
+#[test]
+fn streamed_and_whole_cloud_treetops_agree() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    simulate_als(d.path(), 7);
+    let (code, _, err) = cambium(&["normalize", &p("als.laz"), "-o", &p("norm.laz"), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    for f in ["als", "norm"] {
+        let (code, _, err) = cambium(&["convert", &p(&format!("{f}.laz")), &p(&format!("{f}.ply")), "-q"]);
+        assert_eq!(code, 0, "{err}");
+    }
+    for (f, extra) in [("als", None), ("norm", Some("--normalized"))] {
+        let mut tops = Vec::new();
+        for ext in ["laz", "ply"] {
+            let out = p(&format!("{f}_{ext}.csv"));
+            let input = p(&format!("{f}.{ext}"));
+            let mut args = vec!["treetops", input.as_str(), "-o", out.as_str(), "-q"];
+            args.extend(extra);
+            let (code, _, err) = cambium(&args);
+            assert_eq!(code, 0, "{f}.{ext}: {err}");
+            tops.push(read_csv(Path::new(&out)));
+        }
+        if f == "norm" {
+            // A header whose bounds do not hold the points: the file is read whole instead.
+            let mut bytes = std::fs::read(p("norm.laz")).unwrap();
+            let min_x = f64::from_le_bytes(bytes[187..195].try_into().unwrap());
+            bytes[179..187].copy_from_slice(&(min_x + 1.0).to_le_bytes());
+            std::fs::write(p("narrow.laz"), bytes).unwrap();
+            let out = p("narrow.csv");
+            let (code, _, err) = cambium(&["treetops", &p("narrow.laz"), "-o", &out, "-q", "--normalized"]);
+            assert_eq!(code, 0, "{err}");
+            tops.push(read_csv(Path::new(&out)));
+            assert_eq!(tops[2], tops[1], "a wrong header: the whole cloud's tops");
+        }
+        let ((h, a), (_, b)) = (&tops[0], &tops[1]);
+        assert!(a.len() > 10, "{f}: {} tops", a.len());
+        assert_eq!(a.len(), b.len(), "{f}: streamed and whole-cloud counts");
+        for c in ["x", "y", "height_m"] {
+            let k = col(h, c);
+            for (ra, rb) in a.iter().zip(b) {
+                let (va, vb): (f64, f64) = (ra[k].parse().unwrap(), rb[k].parse().unwrap());
+                assert!((va - vb).abs() < 1e-3, "{f} {c}: {va} streamed vs {vb} whole");
+            }
+        }
+    }
 }

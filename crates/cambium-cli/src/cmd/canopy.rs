@@ -125,6 +125,16 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
         .map(|s| s.parse().map_err(|e: String| anyhow::anyhow!("--smooth: {e}")))
         .collect::<anyhow::Result<_>>()?;
     cambium::io::check_writable(&a.output)?;
+    if matches!(method, ChmMethod::P2r { subcircle } if subcircle == 0.0) {
+        if let Some((grid, _)) = stream_grid(&a.input, a.res, a.cloud.normalized || a.dsm, false, ctx)? {
+            let mut r = grid.key;
+            for f in &filters {
+                r = canopy::smooth(&r, f);
+            }
+            let crs = cambium::io::las::read_header(&a.input)?.crs;
+            return super::write_raster(r, &crs, &a.output, if a.dsm { "DSM" } else { "CHM" }, ctx);
+        }
+    }
     let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
     let h = if a.dsm {
         cloud.z.clone()
@@ -215,9 +225,18 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         }
     }
     cambium::io::check_writable(&a.output)?;
-    let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-    let (h, tin) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
-    let tops = find_tops(&cloud, &h, tin.is_some(), lmf, &a)?;
+    let streamed = match lmf {
+        None => stream_grid(&a.input, a.res, a.cloud.normalized, true, ctx)?,
+        Some(_) => None,
+    };
+    let (tops, tin) = match streamed {
+        Some((grid, tin)) => (canopy::detect_treetops_in(&grid, &detector(&a)).0, tin),
+        None => {
+            let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
+            let (h, tin) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
+            (find_tops(&cloud, &h, tin.is_some(), lmf, &a)?, tin)
+        }
+    };
     let rows: Vec<TopRow> = tops
         .iter()
         .enumerate()
@@ -261,20 +280,92 @@ fn find_tops(
             a.hmin.unwrap_or(2.0),
         ));
     }
+    let pts = CanopyPoints::of_cloud(cloud, h);
+    let z = raw.then_some(&cloud.z[..]);
+    match canopy::detect_treetops(&pts, z, &detector(a)) {
+        Ok((t, _)) => Ok(t),
+        Err(canopy::ChmError::Empty) => Ok(Vec::new()),
+        Err(e) => Err(anyhow::anyhow!("{}: {e}", a.input.display())),
+    }
+}
+
+fn detector(a: &TreetopsArgs) -> Treetops {
     let d = Treetops::default();
-    let p = Treetops {
+    Treetops {
         res: a.res,
         sigma: a.sigma,
         hmin: a.hmin.unwrap_or(d.hmin),
         prominence: (a.min_prominence, 0.0),
         ..d
+    }
+}
+
+/// Each cell's highest point of a LAS/LAZ file read as a stream, so that memory follows the
+/// raster, not the cloud: heights are z when `normalized`, else z less a TIN of the file's
+/// ground class (read in a first pass; the terrain is returned); `key_by_elevation` (for
+/// the treetop detector on a raw cloud) keeps each cell's highest point by z. `None` when the
+/// file must be read whole instead: not LAS/LAZ, a raw cloud without a ground class (CSF
+/// needs every point), no points, or a header whose bounds do not hold the points.
+fn stream_grid(
+    path: &Path,
+    res: f64,
+    normalized: bool,
+    key_by_elevation: bool,
+    ctx: &Ctx,
+) -> anyhow::Result<Option<(canopy::HighestPoints, Option<Tin>)>> {
+    use cambium::io::Format;
+    if !matches!(cambium::io::detect(path)?, Format::Las | Format::Laz) {
+        return Ok(None);
+    }
+    let terrain = |ground: &[[f64; 3]]| -> anyhow::Result<Option<Tin>> {
+        if ground.len() < 3 {
+            tracing::info!("no ground class: reading the whole cloud to classify its ground");
+            return Ok(None);
+        }
+        let tin = Tin::from_points(ground, 0.2)
+            .with_context(|| format!("{}: the terrain model", path.display()))?;
+        Ok(Some(tin))
     };
-    let pts = CanopyPoints::of_cloud(cloud, h);
-    let z = raw.then_some(&cloud.z[..]);
-    match canopy::detect_treetops(&pts, z, &p) {
-        Ok((t, _)) => Ok(t),
-        Err(canopy::ChmError::Empty) => Ok(Vec::new()),
-        Err(e) => Err(anyhow::anyhow!("{}: {e}", a.input.display())),
+    let grid = if normalized {
+        canopy::highest::highest_points_of_las(path, res, None, false, &ctx.progress()).map(|g| (g, None))
+    } else if key_by_elevation {
+        // Cells keyed by elevation do not need the terrain while the file streams: one pass.
+        match canopy::highest::highest_points_and_ground_of_las(path, res, &ctx.progress()) {
+            Ok((mut g, ground)) => {
+                let Some(tin) = terrain(&ground)? else {
+                    return Ok(None);
+                };
+                g.subtract_terrain(&tin);
+                Ok((g, Some(tin)))
+            }
+            Err(e) => Err(e),
+        }
+    } else {
+        let ground = canopy::highest::ground_points_of_las(path, &ctx.progress())?;
+        let Some(tin) = terrain(&ground)? else {
+            return Ok(None);
+        };
+        canopy::highest::highest_points_of_las(path, res, Some(&tin), false, &ctx.progress())
+            .map(|g| (g, Some(tin)))
+    };
+    match grid {
+        Ok((g, tin)) if g.outside == 0 && g.filled() > 0 => Ok(Some((g, tin))),
+        Ok((g, _)) => {
+            tracing::warn!(
+                outside = g.outside,
+                "{}: points outside the header's bounds (or none): reading the whole cloud",
+                path.display()
+            );
+            Ok(None)
+        }
+        Err(canopy::highest::StreamError::Grid(e)) => {
+            tracing::warn!(
+                "{}: the header's bounds give no grid ({e}): reading the whole cloud",
+                path.display()
+            );
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
     }
 }
 

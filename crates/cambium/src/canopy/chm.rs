@@ -91,6 +91,18 @@ pub enum ChmError {
     BadResolution(f64),
 }
 
+/// `[xmin, ymin, xmax, ymax]` of the points `usable` keeps; `None` when it keeps none.
+pub(super) fn extent(pts: &CanopyPoints, usable: impl Fn(usize) -> bool) -> Option<[f64; 4]> {
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for i in (0..pts.x.len()).filter(|&i| usable(i)) {
+        x0 = x0.min(pts.x[i]);
+        y0 = y0.min(pts.y[i]);
+        x1 = x1.max(pts.x[i]);
+        y1 = y1.max(pts.y[i]);
+    }
+    (x0 <= x1).then_some([x0, y0, x1, y1])
+}
+
 /// The canopy model of `pts` at `res` by `how`, over the points' extent (cells aligned on
 /// multiples of `res`).
 pub fn rasterize_canopy(pts: &CanopyPoints, res: f64, how: &ChmMethod) -> Result<Raster, ChmError> {
@@ -98,16 +110,7 @@ pub fn rasterize_canopy(pts: &CanopyPoints, res: f64, how: &ChmMethod) -> Result
         return Err(ChmError::BadResolution(res));
     }
     let n = pts.x.len();
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for i in (0..n).filter(|&i| pts.usable(i)) {
-        x0 = x0.min(pts.x[i]);
-        y0 = y0.min(pts.y[i]);
-        x1 = x1.max(pts.x[i]);
-        y1 = y1.max(pts.y[i]);
-    }
-    if x0 > x1 {
-        return Err(ChmError::Empty);
-    }
+    let [x0, y0, x1, y1] = extent(pts, |i| pts.usable(i)).ok_or(ChmError::Empty)?;
     let cells = ((x1 - x0) / res + 2.0) * ((y1 - y0) / res + 2.0);
     if cells > MAX_CELLS {
         return Err(ChmError::TooLarge { cells, res });

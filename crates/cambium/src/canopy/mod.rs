@@ -1,6 +1,7 @@
 //! Canopy: surface and canopy height rasters, treetops, crowns.
 //!
 //! - [`chm`]: `rasterize_canopy(&pts, res, &ChmMethod::..)` — p2r, TIN, pit-free;
+//! - [`highest`]: each cell's highest point, gathered point by point (from a stream);
 //! - [`smooth`]: mean, median, Gaussian and closing filters of a raster;
 //! - [`treetops`]: local maxima on points (lidR's `lmf`) or on a raster, and the default
 //!   detector `detect_treetops` (smoothed CHM, height-dependent window, prominence test);
@@ -9,10 +10,15 @@
 
 pub mod chm;
 pub mod crowns;
+pub mod highest;
 pub mod smooth;
 pub mod treetops;
 
 pub use chm::{chm_p2r, rasterize_canopy, CanopyPoints, ChmError, ChmMethod};
 pub use crowns::{segment_crowns, Crown, CrownMethod, Crowns};
+pub use highest::HighestPoints;
 pub use smooth::{smooth, Smooth};
-pub use treetops::{detect_treetops, local_maxima, local_maxima_points, tops_as_rows, Top, Treetops, Window};
+pub use treetops::{
+    detect_treetops, detect_treetops_in, local_maxima, local_maxima_points, tops_as_rows, Top, Treetops,
+    Window,
+};

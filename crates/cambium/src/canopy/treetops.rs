@@ -250,40 +250,24 @@ pub fn detect_treetops(
     z: Option<&[f64]>,
     p: &Treetops,
 ) -> Result<(Vec<Top>, Raster), super::chm::ChmError> {
+    let grid = super::highest::HighestPoints::of_points(pts, z, p.res)?;
+    Ok(detect_treetops_in(&grid, p))
+}
+
+/// The default detector on a grid of each cell's highest point (of cell size `p.res`), e.g.
+/// gathered from a file as it streams past; with the filtered surface it used. The grid's key
+/// is the surface (heights above ground, or elevations for maxima on the surface model); tops
+/// are selected by height above ground.
+pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) -> (Vec<Top>, Raster) {
     use super::smooth::{smooth, Smooth};
-    let chm = super::chm::rasterize_canopy(pts, p.res, &super::chm::ChmMethod::p2r())?;
-    // The surface: the highest elevation per cell, on the CHM's grid; its height above ground
-    // is that of the same point.
-    let (mut surface, height) = match z {
-        None => (chm.clone(), chm),
-        Some(z) => {
-            let mut s = chm.clone();
-            let mut h = chm.clone();
-            s.data.iter_mut().for_each(|v| *v = s.nodata);
-            h.data.iter_mut().for_each(|v| *v = h.nodata);
-            for i in 0..pts.x.len() {
-                if !(pts.h[i].is_finite() && z[i].is_finite()) {
-                    continue;
-                }
-                if let Some((c, row)) = s.cell_of(pts.x[i], pts.y[i]) {
-                    let k = row * s.nx + c;
-                    if s.data[k] == s.nodata || z[i] as f32 > s.data[k] {
-                        s.data[k] = z[i] as f32;
-                        h.data[k] = pts.h[i] as f32;
-                    }
-                }
-            }
-            (s, h)
-        }
-    };
-    surface = fill_holes(&surface, 2);
+    let mut surface = fill_holes(&grid.key, 2);
     if p.closing > 1 {
         surface = smooth(&surface, &Smooth::Closing { size: p.closing });
     }
     if p.sigma > 0.0 {
         surface = smooth(&surface, &Smooth::Gaussian { sigma: p.sigma });
     }
-    let height = fill_holes(&height, 2);
+    let height = fill_holes(&grid.heights(), 2);
     let candidates = local_maxima_with(&surface, &height, &p.window, p.hmin);
     let prom = prominences(&surface);
     let mut tops: Vec<Top> = Vec::new();
@@ -299,30 +283,13 @@ pub fn detect_treetops(
     }
     // Each top at its highest point: the highest return within a cell and a half of the
     // filtered maximum.
-    let reach = 1.5 * p.res;
-    let elev = z.unwrap_or(pts.h);
-    let mut best: Vec<(f64, usize)> = vec![(f64::MIN, usize::MAX); tops.len()];
-    let grid = crate::index::KdTree::build(&tops.iter().map(|t| [t.x, t.y]).collect::<Vec<_>>());
-    for i in 0..pts.x.len() {
-        if !(pts.h[i].is_finite() && elev[i].is_finite()) {
-            continue;
-        }
-        grid.for_each_within(&[pts.x[i], pts.y[i]], reach, |k, _| {
-            if elev[i] > best[k].0 {
-                best[k] = (elev[i], i);
-            }
-        });
-    }
-    for (t, (_, i)) in tops.iter_mut().zip(best) {
-        if i != usize::MAX {
-            *t = Top {
-                x: pts.x[i],
-                y: pts.y[i],
-                h: pts.h[i],
-            };
+    let reach = 1.5 * grid.key.res;
+    for t in &mut tops {
+        if let Some((x, y, _, h)) = grid.highest_within(t.x, t.y, reach) {
+            *t = Top { x, y, h };
         }
     }
-    Ok((tops, surface))
+    (tops, surface)
 }
 
 /// Empty cells take the mean of their filled neighbours, `passes` times (density gaps inside
