@@ -55,7 +55,8 @@ fn read(path: &Path, io: &InputArgs, ctx: &Ctx) -> anyhow::Result<cambium::Point
 /// (triangulated first returns), pitfree (Khosravipour et al. 2014, lidR's default thresholds
 /// 0,2,5,10,15 m and max edges 0, 1 m). A raw cloud is normalised first (its ground class when it
 /// has one, else CSF); pass --normalized when z is already height above ground, --dsm for a
-/// surface model of elevations.
+/// surface model of elevations. p2r from LAS/LAZ reads the file as a stream (memory: the raster,
+/// and a raw cloud's ground points, read in a first pass).
 #[derive(clap::Args, Debug)]
 pub struct ChmArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
@@ -158,7 +159,9 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
 /// high; on a raw cloud the maxima are sought on the elevations (crowns on slopes keep their
 /// shape) and selected by height above ground. Given --ws or --ws-fn, tops are lidR's
 /// locate_trees(lmf(ws, hmin = 2)) on the points: a point is a top when no point within the
-/// window is higher.
+/// window is higher. The detector reads LAS/LAZ as a stream (memory: the raster, and a raw
+/// cloud's ground points); other formats, and raw clouds without a ground class, are read
+/// whole.
 #[derive(clap::Args, Debug)]
 pub struct TreetopsArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
