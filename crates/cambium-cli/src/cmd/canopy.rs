@@ -376,7 +376,8 @@ fn stream_grid(
 /// (outer outlines of the crown cells, in the input's CRS) with tree_id, x, y, height_m,
 /// crown_area_m2, crown_diameter_m. Methods: watershed (marker-controlled, cells below 2 m or
 /// 30 % of the top left out) or dalponte (Dalponte & Coomes 2016 with lidR's defaults).
-/// --write-cloud writes the points with a tree_id attribute (0 outside every crown).
+/// --write-cloud writes the points with a tree_id attribute (0 outside every crown); without
+/// it, LAS/LAZ is read as a stream (memory: the CHM).
 #[derive(clap::Args, Debug)]
 pub struct CrownsArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
@@ -425,12 +426,22 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(w) = &a.write_cloud {
         cambium::io::check_writable(w)?;
     }
-    let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-    let (h, _) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
-    let pts = CanopyPoints::of_cloud(&cloud, &h);
-    let chm = match canopy::rasterize_canopy(&pts, a.res, &ChmMethod::p2r()) {
-        Ok(r) => r,
-        Err(e) => bail!("{}: {e}", a.input.display()),
+    // Without a labelled cloud to write, the CHM is all that is needed: streamed from LAS/LAZ.
+    let streamed = match &a.write_cloud {
+        None => stream_grid(&a.input, a.res, a.cloud.normalized, false, ctx)?,
+        Some(_) => None,
+    };
+    let (chm, whole) = match streamed {
+        Some((grid, _)) => (grid.key, None),
+        None => {
+            let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
+            let (h, _) = heights(&mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
+            let pts = CanopyPoints::of_cloud(&cloud, &h);
+            match canopy::rasterize_canopy(&pts, a.res, &ChmMethod::p2r()) {
+                Ok(r) => (r, Some((cloud, h))),
+                Err(e) => bail!("{}: {e}", a.input.display()),
+            }
+        }
     };
     // A top's height is the CHM's where the table has none.
     let tops: Vec<Top> = table
@@ -466,7 +477,11 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
             cambium::io::geojson::Feature { ring, properties: p }
         })
         .collect();
-    cambium::io::geojson::write_polygons(&a.output, &features, cloud.crs.as_ref())?;
+    let crs = match &whole {
+        Some((cloud, _)) => cloud.crs.clone(),
+        None => cambium::io::las::read_header(&a.input)?.crs,
+    };
+    cambium::io::geojson::write_polygons(&a.output, &features, crs.as_ref())?;
     let sized = crowns.crowns.iter().filter(|c| c.cells > 0).count();
     ctx.say(format!(
         "{} crowns ({} with cells) written to {}",
@@ -474,7 +489,7 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         sized,
         a.output.display()
     ));
-    if let Some(w) = &a.write_cloud {
+    if let (Some(w), Some((mut cloud, h))) = (&a.write_cloud, whole) {
         let ids: Vec<f64> = (0..cloud.len())
             .map(|i| {
                 if !(h[i] >= a.th_tree) {
