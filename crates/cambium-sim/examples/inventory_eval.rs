@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
+//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -148,6 +148,13 @@ fn main() {
             d.height_source,
             d.note
         );
+        if std::env::var("SE").is_ok() {
+            println!(
+                "      se_cm {:.2} quality {:.2}",
+                d.dbh_se_m.map_or(f64::NAN, |v| 100.0 * v),
+                d.quality
+            );
+        }
         if std::env::var("SHAPE").is_ok() {
             println!(
                 "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m crown radius {:.1} m",
