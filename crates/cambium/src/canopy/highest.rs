@@ -204,6 +204,8 @@ pub fn highest_points_of_las(
 
 /// In one pass over a LAS/LAZ file: each cell's highest point by elevation (heights not yet
 /// known: take them with [`HighestPoints::subtract_terrain`]) and the ground-class (2) points.
+/// A file whose first chunk holds no ground point is taken for unclassified: the pass stops
+/// there with no ground (the caller then reads it whole, to classify its ground).
 pub fn highest_points_and_ground_of_las(
     path: &std::path::Path,
     res: f64,
@@ -220,6 +222,9 @@ pub fn highest_points_and_ground_of_las(
         }
         push_ground(&c, &mut ground);
         progress.inc(c.len() as u64);
+        if ground.is_empty() {
+            break;
+        }
     }
     progress.finish();
     Ok((g, ground))
@@ -235,7 +240,8 @@ fn push_ground(c: &crate::PointCloud, out: &mut Vec<[f64; 3]>) {
     }
 }
 
-/// The ground-class (2) points of a LAS/LAZ file, read chunk by chunk; empty when it has none.
+/// The ground-class (2) points of a LAS/LAZ file, read chunk by chunk; empty when it has none
+/// in its first chunk (taken for unclassified, as above).
 pub fn ground_points_of_las(
     path: &std::path::Path,
     progress: &dyn crate::io::Progress,
@@ -246,6 +252,9 @@ pub fn ground_points_of_las(
     while let Some(c) = chunks.next_chunk()? {
         push_ground(&c, &mut out);
         progress.inc(c.len() as u64);
+        if out.is_empty() {
+            break;
+        }
     }
     progress.finish();
     Ok(out)
