@@ -361,6 +361,25 @@ fn streamed_and_whole_cloud_treetops_agree() {
             tops.push(read_csv(Path::new(&out)));
             assert_eq!(tops[2], tops[1], "a wrong header: the whole cloud's tops");
         }
+        if f == "als" {
+            // Without a ground class the file is read whole, its ground found by CSF.
+            let (code, _, err) = cambium(&[
+                "convert",
+                &p("als.laz"),
+                &p("noground.laz"),
+                "--classes",
+                "1,3,4,5",
+                "-q",
+            ]);
+            assert_eq!(code, 0, "{err}");
+            let (code, _, err) = cambium(&["treetops", &p("noground.laz"), "-o", &p("ng.csv"), "-q"]);
+            assert_eq!(code, 0, "{err}");
+            let n = read_csv(Path::new(&p("ng.csv"))).1.len();
+            assert!(
+                n as f64 > 0.8 * tops[0].1.len() as f64,
+                "{n} tops without a ground class"
+            );
+        }
         let ((h, a), (_, b)) = (&tops[0], &tops[1]);
         assert!(a.len() > 10, "{f}: {} tops", a.len());
         assert_eq!(a.len(), b.len(), "{f}: streamed and whole-cloud counts");
