@@ -254,8 +254,9 @@ pub fn detect_treetops(
     Ok(detect_treetops_in(&grid, p))
 }
 
-/// The default detector on a grid of each cell's highest point (of cell size `p.res`), e.g.
-/// gathered from a file as it streams past; with the filtered surface it used. The grid's key
+/// The default detector on a grid of each cell's highest point, e.g. gathered from a file as
+/// it streams past (the grid's cell size stands for `p.res`); with the filtered surface it
+/// used. The grid's key
 /// is the surface (heights above ground, or elevations for maxima on the surface model); tops
 /// are selected by height above ground.
 pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) -> (Vec<Top>, Raster) {
@@ -281,8 +282,8 @@ pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) ->
         }
         tops.push(t);
     }
-    // Each top at its highest point: the highest return within a cell and a half of the
-    // filtered maximum.
+    // Each top at its highest point: the highest of the cells' highest returns within a cell
+    // and a half of the filtered maximum.
     let reach = 1.5 * grid.key.res;
     for t in &mut tops {
         if let Some((x, y, _, h)) = grid.highest_within(t.x, t.y, reach) {
