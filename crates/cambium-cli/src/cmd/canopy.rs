@@ -129,10 +129,10 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if matches!(method, ChmMethod::P2r { subcircle } if subcircle == 0.0) {
         if let Some((grid, _)) = stream_grid(&a.input, a.res, a.cloud.normalized || a.dsm, false, ctx)? {
             let mut r = grid.key;
+            let crs = r.crs.clone();
             for f in &filters {
                 r = canopy::smooth(&r, f);
             }
-            let crs = cambium::io::las::read_header(&a.input)?.crs;
             return super::write_raster(r, &crs, &a.output, if a.dsm { "DSM" } else { "CHM" }, ctx);
         }
     }
@@ -479,7 +479,7 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         .collect();
     let crs = match &whole {
         Some((cloud, _)) => cloud.crs.clone(),
-        None => cambium::io::las::read_header(&a.input)?.crs,
+        None => chm.crs.clone(),
     };
     cambium::io::geojson::write_polygons(&a.output, &features, crs.as_ref())?;
     let sized = crowns.crowns.iter().filter(|c| c.cells > 0).count();

@@ -175,10 +175,11 @@ pub enum StreamError {
 }
 
 /// The highest point of each cell of a LAS/LAZ file, read chunk by chunk (in memory: the grid
-/// and one chunk), over the header's bounds. Heights above ground are z itself, or z less
-/// `terrain` at the point; with `key_by_elevation` cells keep their highest point by z (a
-/// surface model), else by height. Points outside the header's bounds are counted in
-/// [`HighestPoints::outside`], not added: a caller should then read the whole cloud instead.
+/// and one chunk), over the header's bounds, with the file's CRS on the grid. Heights above
+/// ground are z itself, or z less `terrain` at the point; with `key_by_elevation` cells keep
+/// their highest point by z (a surface model), else by height. Points outside the header's
+/// bounds are counted in [`HighestPoints::outside`], not added: a caller should then read the
+/// whole cloud instead.
 pub fn highest_points_of_las(
     path: &std::path::Path,
     res: f64,
@@ -187,18 +188,15 @@ pub fn highest_points_of_las(
     progress: &dyn crate::io::Progress,
 ) -> Result<HighestPoints, StreamError> {
     let mut chunks = crate::io::las::LasChunks::open(path)?;
-    let b = chunks.header().bounds;
-    let mut g = HighestPoints::new(b.min[0], b.min[1], b.max[0], b.max[1], res)?;
-    progress.start(chunks.header().point_count, "reading");
-    while let Some(c) = chunks.next_chunk()? {
+    let mut g = grid_of_header(chunks.header(), res)?;
+    each_chunk(&mut chunks, "reading", progress, |c| {
         let ground = terrain.map(|t| t.heights(&c.x, &c.y));
         for i in 0..c.len() {
             let h = c.z[i] - ground.as_ref().map_or(0.0, |g| g[i]);
             g.add(c.x[i], c.y[i], h, key_by_elevation.then_some(c.z[i]));
         }
-        progress.inc(c.len() as u64);
-    }
-    progress.finish();
+        true
+    })?;
     Ok(g)
 }
 
@@ -212,32 +210,15 @@ pub fn highest_points_and_ground_of_las(
     progress: &dyn crate::io::Progress,
 ) -> Result<(HighestPoints, Vec<[f64; 3]>), StreamError> {
     let mut chunks = crate::io::las::LasChunks::open(path)?;
-    let b = chunks.header().bounds;
-    let mut g = HighestPoints::new(b.min[0], b.min[1], b.max[0], b.max[1], res)?;
+    let mut g = grid_of_header(chunks.header(), res)?;
     let mut ground = Vec::new();
-    progress.start(chunks.header().point_count, "reading");
-    while let Some(c) = chunks.next_chunk()? {
+    each_chunk(&mut chunks, "reading", progress, |c| {
         for i in 0..c.len() {
             g.add(c.x[i], c.y[i], c.z[i], Some(c.z[i]));
         }
-        push_ground(&c, &mut ground);
-        progress.inc(c.len() as u64);
-        if ground.is_empty() {
-            break;
-        }
-    }
-    progress.finish();
+        push_ground(c, &mut ground)
+    })?;
     Ok((g, ground))
-}
-
-fn push_ground(c: &crate::PointCloud, out: &mut Vec<[f64; 3]>) {
-    if let Some(cls) = &c.classification {
-        out.extend(
-            (0..c.len())
-                .filter(|&i| cls[i] == crate::cloud::class::GROUND)
-                .map(|i| c.point(i)),
-        );
-    }
 }
 
 /// The ground-class (2) points of a LAS/LAZ file, read chunk by chunk; empty when it has none
@@ -248,16 +229,48 @@ pub fn ground_points_of_las(
 ) -> Result<Vec<[f64; 3]>, crate::io::Error> {
     let mut chunks = crate::io::las::LasChunks::open(path)?;
     let mut out = Vec::new();
-    progress.start(chunks.header().point_count, "reading the ground");
+    each_chunk(&mut chunks, "reading the ground", progress, |c| {
+        push_ground(c, &mut out)
+    })?;
+    Ok(out)
+}
+
+fn grid_of_header(h: &crate::io::las::LasHeader, res: f64) -> Result<HighestPoints, ChmError> {
+    let b = h.bounds;
+    let mut g = HighestPoints::new(b.min[0], b.min[1], b.max[0], b.max[1], res)?;
+    g.key.crs = h.crs.clone();
+    Ok(g)
+}
+
+/// Feeds every chunk to `each` until it returns false, with progress over the points.
+fn each_chunk(
+    chunks: &mut crate::io::las::LasChunks,
+    what: &str,
+    progress: &dyn crate::io::Progress,
+    mut each: impl FnMut(&crate::PointCloud) -> bool,
+) -> Result<(), crate::io::Error> {
+    progress.start(chunks.header().point_count, what);
     while let Some(c) = chunks.next_chunk()? {
-        push_ground(&c, &mut out);
         progress.inc(c.len() as u64);
-        if out.is_empty() {
+        if !each(&c) {
             break;
         }
     }
     progress.finish();
-    Ok(out)
+    Ok(())
+}
+
+/// Adds a chunk's ground-class points; false when there are none so far (an unclassified
+/// file: reading on would be wasted).
+fn push_ground(c: &crate::PointCloud, out: &mut Vec<[f64; 3]>) -> bool {
+    if let Some(cls) = &c.classification {
+        out.extend(
+            (0..c.len())
+                .filter(|&i| cls[i] == crate::cloud::class::GROUND)
+                .map(|i| c.point(i)),
+        );
+    }
+    !out.is_empty()
 }
 
 #[cfg(test)]
