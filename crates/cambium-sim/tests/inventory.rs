@@ -222,7 +222,38 @@ fn stems_hidden_at_breast_height_are_found_higher_up() {
                     .total_cmp(&(b.x - t.x).hypot(b.y - t.y))
             })
             .unwrap();
-        let e = t.dbh_m.unwrap() - near.dbh_m;
-        assert!(e.abs() < 0.03, "tree at {:.1},{:.1}: DBH error {e}", t.x, t.y);
+        match t.dbh_m {
+            Some(d) => {
+                let e = d - near.dbh_m;
+                assert!(e.abs() < 0.03, "tree at {:.1},{:.1}: DBH error {e}", t.x, t.y);
+            }
+            None => assert!(t.note.contains("too far above 1.3 m"), "{}", t.note),
+        }
     }
+}
+
+#[test]
+fn stems_seen_only_high_up_are_listed_without_a_dbh() {
+    // Seed 17: tree 27's stem (33.8 cm, 13.6 m from the scanner) is hidden below ~6 m; the
+    // look at 4.8–7.2 m finds it. A line carried down 5 m would miss the DBH by ~10 %: no DBH,
+    // but the position, a height and the diameter where the stem was seen.
+    let (g, cloud) = single_scan(17, [0.0; 3]);
+    let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
+    let truth = g.trees.iter().find(|t| t.tree_id == 27).unwrap();
+    let t = res
+        .trees
+        .iter()
+        .find(|t| (t.x - truth.x).hypot(t.y - truth.y) < 0.75)
+        .expect("the stem seen only high up is found");
+    eprintln!("{t:?}");
+    assert_eq!(t.dbh_m, None);
+    assert!(
+        t.note.contains("stem seen from") && t.note.contains("too far above 1.3 m"),
+        "{}",
+        t.note
+    );
+    assert!(t.height_m.is_some());
+    let truth_rows: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let r = score(&res.trees, &truth_rows, [0.0, 0.0], 15.0);
+    assert!(r.precision >= 0.95, "{r:?}");
 }

@@ -30,6 +30,9 @@ pub struct Stem {
     pub circular_sd: Option<f64>,
     pub quality: f64,
     pub note: String,
+    /// The lowest accepted slice: its height above ground and the median diameter of the
+    /// lowest three slices (m).
+    pub lowest_slice: (f64, f64),
 }
 
 #[derive(Clone, Debug)]
@@ -309,6 +312,7 @@ pub fn stem_curve(
         circular_sd: Some(near13.csd),
         quality,
         note,
+        lowest_slice: (slices[0].h, median(slices.iter().take(3).map(|s| s.d).collect())),
     })
 }
 

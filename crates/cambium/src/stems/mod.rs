@@ -88,8 +88,9 @@ pub struct Inventory {
     /// partial arc of an oval stem does not bias as it does a circle's; `None`: circles only.
     #[serde(default = "default_oval_min_arc")]
     pub oval_min_arc: Option<f64>,
-    /// Look again for stems hidden at breast height but seen at 2.5–7 m (occluded by shrubs or
-    /// other stems from a single scan position), their DBH from the stem curve's line.
+    /// Look again for stems hidden at breast height but seen higher up (occluded by shrubs or
+    /// other stems from a single scan position): found at 2.4–4.8 m, then 4.8–7.2 m, their DBH
+    /// from the stem curve's line when it starts within `MAX_DBH_REACH_M` of 1.3 m.
     #[serde(default)]
     pub hidden_base: bool,
     /// When the points carry GPS times, a stem's points are split into the scanner's passes and
@@ -112,6 +113,12 @@ pub struct Inventory {
     #[serde(default)]
     pub scanners: Option<Vec<[f64; 3]>>,
 }
+
+/// Farthest a stem curve's line is carried down to 1.3 m for a DBH (m): a stem seen only from
+/// higher up is listed with its position and height, and the diameter where it was seen.
+/// Taper varies between trees and steepens towards the root flare, so a line through slices
+/// from 5–6 m misses the DBH by ~10 % (3.6 cm on a 34 cm stem in the simulator).
+const MAX_DBH_REACH_M: f64 = 3.0;
 
 /// A TLS tripod's usual height above the ground (m), for a scan position found from the cloud.
 const TRIPOD_HEIGHT_M: f64 = 1.5;
@@ -351,14 +358,28 @@ fn stem_curves(
         .collect()
 }
 
-/// The settings of the second look, for stems seen only above breast height.
-fn hidden_base_settings(p: &Inventory) -> Inventory {
-    Inventory {
-        band: (3.0, 3.6),
-        curve: (2.5, 7.0),
-        min_curve: (p.min_curve.0.max(6), p.min_curve.1.max(1.5)),
-        ..p.clone()
-    }
+/// The settings of the later looks, for stems seen only above breast height: bands (with the
+/// two above and one below that `detect` adds) 2.4–4.8 m, then 4.8–7.2 m with slices twice as
+/// thick — a stem hidden that far up is mostly a far one, sparsely hit through gaps in what
+/// hides it. (Higher, the crowns begin: DBSCAN in foliage costs seconds and finds branches.)
+fn hidden_base_looks(p: &Inventory) -> Vec<Inventory> {
+    let min_curve = (p.min_curve.0.max(6), p.min_curve.1.max(1.5));
+    vec![
+        Inventory {
+            band: (3.0, 3.6),
+            curve: (2.5, 7.0),
+            min_curve,
+            ..p.clone()
+        },
+        Inventory {
+            band: (5.4, 6.0),
+            curve: (5.0, 10.0),
+            min_curve,
+            slice_thickness: 2.0 * p.slice_thickness,
+            slice_step: 2.0 * p.slice_step,
+            ..p.clone()
+        },
+    ]
 }
 
 /// Each stem's centre (local frame) and the direction to the mean of its hits about its axis:
@@ -443,31 +464,45 @@ pub fn inventory(
     let mut stems = stem_curves(cloud, &hag, &ground, origin, &det.candidates, p);
     curve::remove_duplicates(&mut stems);
     if p.hidden_base && p.min_curve.1 > 0.0 {
-        let hp = hidden_base_settings(p);
         // Stems hidden below (by shrubs, by other stems) but seen higher up: found in bands
-        // 2.4–4.8 m and measured at 2.5–7 m, DBH from the stem curve's line at 1.3 m.
-        let high = detect::detect(cloud, &hag, &ground, origin, &hp);
-        let fresh: Vec<detect::Candidate> = high
-            .candidates
-            .into_iter()
-            .filter(|c| {
-                stems.iter().all(|s| {
-                    let h = 0.5 * (hp.band.0 + hp.band.1) - 1.3;
-                    (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
+        // above breast height, DBH from the stem curve's line at 1.3 m.
+        for hp in hidden_base_looks(p) {
+            let high = detect::detect(cloud, &hag, &ground, origin, &hp);
+            let h = 0.5 * (hp.band.0 + hp.band.1) - 1.3;
+            let fresh: Vec<detect::Candidate> = high
+                .candidates
+                .into_iter()
+                .filter(|c| {
+                    stems.iter().all(|s| {
+                        (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
+                    })
                 })
-            })
-            .collect();
-        let mut more = stem_curves(cloud, &hag, &ground, origin, &fresh, &hp);
-        for s in &mut more {
-            let mut note = String::from("breast height hidden: DBH from the stem curve at 2.5–7 m");
-            if !s.note.is_empty() {
-                push_note(&mut note, &s.note);
+                .collect();
+            let mut more = stem_curves(cloud, &hag, &ground, origin, &fresh, &hp);
+            for s in &mut more {
+                let (h0, d0) = s.lowest_slice;
+                let mut note = if h0 - 1.3 <= MAX_DBH_REACH_M {
+                    format!(
+                        "breast height hidden: DBH from the stem curve at {h0:.1}–{} m",
+                        hp.curve.1
+                    )
+                } else {
+                    s.dbh = None;
+                    s.dbh_se = None;
+                    format!(
+                        "breast height hidden: stem seen from {h0:.1} m up (diameter {d0:.3} m there), too far above 1.3 m for a DBH"
+                    )
+                };
+                if !s.note.is_empty() {
+                    push_note(&mut note, &s.note);
+                }
+                s.note = note;
             }
-            s.note = note;
+            let from = hp.band.0 - (hp.band.1 - hp.band.0);
+            tracing::info!("{} stems seen only above {from:.1} m", more.len());
+            stems.extend(more);
+            curve::remove_duplicates(&mut stems);
         }
-        tracing::info!("{} stems seen only above breast height", more.len());
-        stems.extend(more);
-        curve::remove_duplicates(&mut stems);
     }
     lap("stem curves");
     progress.inc(1);
