@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
+//! (env STEP: TLS angular step, degrees; SCANS: 1, 4 (corners of the plot's middle square) or 5 (and its centre) TLS positions; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -11,6 +11,18 @@ use cambium_sim::sensor::tls::{self, TlsParams};
 
 fn env(k: &str, d: f64) -> f64 {
     std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d)
+}
+
+/// One scan at the centre, or the centre and the corners of a square of half-side half/2
+/// (5 scans), or that square's corners alone (4).
+fn tls_positions(n: usize, half: f64) -> Vec<[f64; 2]> {
+    let q = 0.5 * half;
+    let corners = [[-q, -q], [q, -q], [q, q], [-q, q]];
+    match n {
+        4 => corners.to_vec(),
+        5 => std::iter::once([0.0, 0.0]).chain(corners).collect(),
+        _ => vec![[0.0, 0.0]],
+    }
 }
 
 fn main() {
@@ -62,6 +74,7 @@ fn main() {
                 &g.scene,
                 &TlsParams {
                     step_deg: env("STEP", 0.12),
+                    positions: tls_positions(env("SCANS", 1.0) as usize, g.plot_half),
                     ..TlsParams::default()
                 },
                 seed,
@@ -99,7 +112,15 @@ fn main() {
         }
     }
     if std::env::var("TRUE_SCANNER").is_ok() && sensor == "tls" {
-        params.scanners = Some(vec![[0.0, 0.0, g.scene.terrain.height(0.0, 0.0) + 1.5]]);
+        params.scanners = Some(
+            tls_positions(env("SCANS", 1.0) as usize, g.plot_half)
+                .into_iter()
+                .map(|[x, y]| [x, y, g.scene.terrain.height(x, y) + 1.5])
+                .collect(),
+        );
+    }
+    if std::env::var("CALIPER").is_ok() {
+        params.caliper = env("CALIPER", 1.0) > 0.0;
     }
     if std::env::var("NO_SCANNER").is_ok() {
         // As `--scanner none`: the crowns' shapes alone say which tops were seen.

@@ -257,3 +257,36 @@ fn stems_seen_only_high_up_are_listed_without_a_dbh() {
     let r = score(&res.trees, &truth_rows, [0.0, 0.0], 15.0);
     assert!(r.precision >= 0.95, "{r:?}");
 }
+
+#[test]
+fn merged_tls_scans_are_told_from_a_single_one() {
+    // Five scans (the centre and the corners of the middle square) merged into one cloud: the
+    // stems' lit sides give several scan positions, so no calliper readings and every
+    // position judges the tops. One scan position found there instead (as before) gave height
+    // RMSE 2.09 m and DBH 1.06 cm.
+    let p = ForestParams {
+        plot_size_m: 30.0,
+        buffer_m: 5.0,
+        density_per_ha: 400.0,
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, 11);
+    let q = 0.5 * g.plot_half;
+    let scan = tls::scan(
+        &g.scene,
+        &TlsParams {
+            step_deg: 0.12,
+            positions: vec![[0.0, 0.0], [-q, -q], [q, -q], [q, q], [-q, q]],
+            ..TlsParams::default()
+        },
+        11,
+    );
+    let cloud = scan.into_cloud([0.0; 3]);
+    let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let r = score(&res.trees, &truth, [0.0, 0.0], 15.0);
+    eprintln!("scan positions {:?}; {r:?}", res.scanners);
+    assert!(res.scanners.len() >= 2, "{:?}", res.scanners);
+    assert!(r.recall >= 0.97 && r.precision >= 0.97, "{r:?}");
+    assert!(r.dbh.rmse < 0.013 && r.height.rmse < 1.3, "{r:?}");
+}

@@ -108,8 +108,10 @@ pub struct Inventory {
     pub pass_max_s: Option<f64>,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
-    /// `Platform::Tls`, a single scan's position is found where its stems' lit sides face
-    /// (`visibility::single_scan_position`); none for the other platforms. `Some(vec![])`: none.
+    /// `Platform::Tls`, the scans' positions are found where their stems' lit sides face
+    /// (`visibility::scan_positions`: one scan, or several merged); none for the other
+    /// platforms. `Some(vec![])`: none. With more than one position (given or found), stems are
+    /// measured without the calliper: merged scans see them from several sides.
     #[serde(default)]
     pub scanners: Option<Vec<[f64; 3]>>,
 }
@@ -382,6 +384,66 @@ fn hidden_base_looks(p: &Inventory) -> Vec<Inventory> {
     ]
 }
 
+/// The stems of every look (the breast-height band's candidates, then the later looks'),
+/// each look's candidates kept only where no stem stands yet; `caliper` overrides the
+/// settings' calliper readings.
+fn measure_stems(
+    cloud: &PointCloud,
+    hag: &[f64],
+    ground: &[bool],
+    origin: [f64; 2],
+    looks: &[(Inventory, Vec<detect::Candidate>)],
+    caliper: bool,
+) -> Vec<curve::Stem> {
+    let mut stems: Vec<curve::Stem> = Vec::new();
+    for (k, (look, candidates)) in looks.iter().enumerate() {
+        let hp = Inventory {
+            caliper,
+            ..look.clone()
+        };
+        if k == 0 {
+            stems = stem_curves(cloud, hag, ground, origin, candidates, &hp);
+            curve::remove_duplicates(&mut stems);
+            continue;
+        }
+        let h = 0.5 * (hp.band.0 + hp.band.1) - 1.3;
+        let fresh: Vec<detect::Candidate> = candidates
+            .iter()
+            .filter(|c| {
+                stems.iter().all(|s| {
+                    (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
+                })
+            })
+            .cloned()
+            .collect();
+        let mut more = stem_curves(cloud, hag, ground, origin, &fresh, &hp);
+        for s in &mut more {
+            let (h0, d0) = s.lowest_slice;
+            let mut note = if h0 - 1.3 <= MAX_DBH_REACH_M {
+                format!(
+                    "breast height hidden: DBH from the stem curve at {h0:.1}–{} m",
+                    hp.curve.1
+                )
+            } else {
+                s.dbh = None;
+                s.dbh_se = None;
+                format!(
+                    "breast height hidden: stem seen from {h0:.1} m up (diameter {d0:.3} m there), too far above 1.3 m for a DBH"
+                )
+            };
+            if !s.note.is_empty() {
+                push_note(&mut note, &s.note);
+            }
+            s.note = note;
+        }
+        let from = hp.band.0 - (hp.band.1 - hp.band.0);
+        tracing::info!("{} stems seen only above {from:.1} m", more.len());
+        stems.extend(more);
+        curve::remove_duplicates(&mut stems);
+    }
+    stems
+}
+
 /// Each stem's centre (local frame) and the direction to the mean of its hits about its axis:
 /// the side a single scanner lit. Stems hit all around (no clear side) are left out.
 fn lit_sides(
@@ -461,50 +523,44 @@ pub fn inventory(
     let det = detect::detect(cloud, &hag, &ground, origin, p);
     lap("stem candidates");
     progress.inc(1);
-    let mut stems = stem_curves(cloud, &hag, &ground, origin, &det.candidates, p);
-    curve::remove_duplicates(&mut stems);
+    let n_candidates = det.candidates.len();
+    let mut looks = vec![(p.clone(), det.candidates)];
     if p.hidden_base && p.min_curve.1 > 0.0 {
         // Stems hidden below (by shrubs, by other stems) but seen higher up: found in bands
         // above breast height, DBH from the stem curve's line at 1.3 m.
         for hp in hidden_base_looks(p) {
             let high = detect::detect(cloud, &hag, &ground, origin, &hp);
-            let h = 0.5 * (hp.band.0 + hp.band.1) - 1.3;
-            let fresh: Vec<detect::Candidate> = high
-                .candidates
-                .into_iter()
-                .filter(|c| {
-                    stems.iter().all(|s| {
-                        (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
-                    })
-                })
-                .collect();
-            let mut more = stem_curves(cloud, &hag, &ground, origin, &fresh, &hp);
-            for s in &mut more {
-                let (h0, d0) = s.lowest_slice;
-                let mut note = if h0 - 1.3 <= MAX_DBH_REACH_M {
-                    format!(
-                        "breast height hidden: DBH from the stem curve at {h0:.1}–{} m",
-                        hp.curve.1
-                    )
-                } else {
-                    s.dbh = None;
-                    s.dbh_se = None;
-                    format!(
-                        "breast height hidden: stem seen from {h0:.1} m up (diameter {d0:.3} m there), too far above 1.3 m for a DBH"
-                    )
-                };
-                if !s.note.is_empty() {
-                    push_note(&mut note, &s.note);
-                }
-                s.note = note;
-            }
-            let from = hp.band.0 - (hp.band.1 - hp.band.0);
-            tracing::info!("{} stems seen only above {from:.1} m", more.len());
-            stems.extend(more);
-            curve::remove_duplicates(&mut stems);
+            looks.push((hp, high.candidates));
         }
     }
+    let mut stems = measure_stems(cloud, &hag, &ground, origin, &looks, p.caliper);
     lap("stem curves");
+    // Where the scanners stood, when known (given, or found from the stems' lit sides for a
+    // terrestrial cloud): it tells a top in open sight from a crown cut short by foliage in front.
+    let scanners = match &p.scanners {
+        Some(s) => s.clone(),
+        None if p.platform == Platform::Tls => {
+            let lit = lit_sides(cloud, &hag, origin, &stems);
+            visibility::scan_positions(&lit)
+                .into_iter()
+                .map(|s| {
+                    let (x, y) = (s[0] + origin[0], s[1] + origin[1]);
+                    let z = tin.as_ref().map_or(0.0, |t| t.height(x, y));
+                    [x, y, z + TRIPOD_HEIGHT_M]
+                })
+                .collect()
+        }
+        None => Vec::new(),
+    };
+    if scanners.len() > 1 && p.caliper {
+        // Merged scans see a stem from several sides: no single line of sight for a calliper.
+        tracing::info!(
+            "{} scan positions: stems measured again without the calliper",
+            scanners.len()
+        );
+        stems = measure_stems(cloud, &hag, &ground, origin, &looks, false);
+        lap("stem curves without the calliper");
+    }
     progress.inc(1);
     let mut stem_of = vec![0u32; cloud.len()];
     for (k, s) in stems.iter().enumerate() {
@@ -525,22 +581,6 @@ pub fn inventory(
     let mut heights = height::segment(cloud, &hag, &ground, &stem_of, &axes, origin, p.height_voxel);
     height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
     let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
-    // Where the scanner stood, when known (given, or found for a single terrestrial scan): it
-    // tells a top in open sight from a crown cut short by foliage in front.
-    let scanners = match &p.scanners {
-        Some(s) => s.clone(),
-        None if p.platform == Platform::Tls => {
-            let lit = lit_sides(cloud, &hag, origin, &stems);
-            visibility::single_scan_position(&lit)
-                .map(|s| {
-                    let (x, y) = (s[0] + origin[0], s[1] + origin[1]);
-                    let z = tin.as_ref().map_or(0.0, |t| t.height(x, y));
-                    vec![[x, y, z + TRIPOD_HEIGHT_M]]
-                })
-                .unwrap_or_default()
-        }
-        None => Vec::new(),
-    };
     let views = (!scanners.is_empty()).then(|| visibility::Viewpoints::build(cloud, &scanners));
     if !scanners.is_empty() {
         tracing::info!(?scanners, "scan positions for the treetops' visibility");
@@ -617,7 +657,7 @@ pub fn inventory(
         tree_of: heights.point_tree,
         height_above_ground: hag,
         eps_used: det.eps,
-        candidates: det.candidates.len(),
+        candidates: n_candidates,
         scanners,
     })
 }

@@ -7,8 +7,8 @@
 //! seen space above it is the tree's top; one with hidden space above may be a lower bound
 //! (the upper crown behind nearer foliage).
 //!
-//! The scan positions come from the user, or, for a single scan, from the stems: each shows the
-//! scanner its lit side ([`single_scan_position`]).
+//! The scan positions come from the user, or from the stems: each shows the scanner its lit
+//! side ([`scan_positions`]: one scan, or several merged).
 
 use crate::cloud::PointCloud;
 
@@ -175,6 +175,109 @@ pub fn single_scan_position(stems: &[LitSide]) -> Option<[f64; 2]> {
     (median <= 15.0 && 10 * in_front >= 9 * stems.len()).then_some(s)
 }
 
+/// Most scan positions [`scan_positions`] looks for.
+const MAX_FOUND_SCANS: usize = 12;
+/// A stem faces a position when its lit side points within this of it (degrees).
+const FACING_DEG: f64 = 15.0;
+/// Least share of the stems facing a single scan's position (%).
+const SINGLE_SCAN_FACING_PCT: usize = 85;
+/// Least share of the stems facing one of several positions found (%).
+const MERGED_SCANS_FACING_PCT: usize = 75;
+
+/// The positions (x, y) of the scans a terrestrial cloud was merged from, found from the
+/// stems' lit sides: a single scan's by [`single_scan_position`] when 85 % of the stems face it
+/// within 15°; else, one after another, the point most stems face (the crossing of two stems'
+/// lines, over all pairs, that the most lines pass within 15° of, refined by least squares over
+/// those), each taking its stems out, while at least five stems face the next; several count when
+/// three in four stems face one of them, else none. Stems lit by two scans point between them, so a found position may stand where
+/// no scanner did; it only widens what counts as seen.
+pub fn scan_positions(stems: &[LitSide]) -> Vec<[f64; 2]> {
+    let facing = |l: &LitSide, s: [f64; 2]| {
+        let d = [s[0] - l.centre[0], s[1] - l.centre[1]];
+        let n = d[0].hypot(d[1]);
+        n > 1e-6 && (d[0] * l.toward[0] + d[1] * l.toward[1]) / n >= FACING_DEG.to_radians().cos()
+    };
+    if let Some(s) = single_scan_position(stems) {
+        // One scan: its stems face it, nearly all (on single simulated scans 87–100 % within
+        // 15°; merged scans 60–70 % face their best single point).
+        let n = stems.iter().filter(|l| facing(l, s)).count();
+        if 100 * n >= SINGLE_SCAN_FACING_PCT * stems.len() {
+            return vec![s];
+        }
+    }
+    let mut left: Vec<LitSide> = stems.to_vec();
+    let mut found = Vec::new();
+    while found.len() < MAX_FOUND_SCANS && left.len() >= 5 {
+        let mut best: Option<(usize, [f64; 2])> = None;
+        // Every pair up to 60 stems, about 60 partners a stem beyond: the cost stays ~n².
+        let stride = (left.len() / 60).max(1);
+        for i in 0..left.len() {
+            for j in (i + 1..left.len()).step_by(stride) {
+                let Some(x) = crossing(&left[i], &left[j]) else {
+                    continue;
+                };
+                let n = left.iter().filter(|l| facing(l, x)).count();
+                if best.is_none_or(|(b, _)| n > b) {
+                    best = Some((n, x));
+                }
+            }
+        }
+        let Some((_, x)) = best.filter(|(n, _)| *n >= 5) else {
+            break;
+        };
+        let inliers: Vec<LitSide> = left.iter().copied().filter(|l| facing(l, x)).collect();
+        let s = least_squares_position(&inliers, x);
+        found.push(s);
+        left.retain(|l| !facing(l, s) && !facing(l, x));
+    }
+    // Lines at random cross everywhere: several positions count only when they explain most
+    // stems (merged simulated scans: 80–95 %; directions at random: under half).
+    let explained = stems
+        .iter()
+        .filter(|l| found.iter().any(|&s| facing(l, s)))
+        .count();
+    if found.len() >= 2 && 100 * explained >= MERGED_SCANS_FACING_PCT * stems.len() {
+        found
+    } else {
+        Vec::new()
+    }
+}
+
+/// Where two stems' lines (each from its centre along its lit side) cross ahead of both.
+fn crossing(a: &LitSide, b: &LitSide) -> Option<[f64; 2]> {
+    let (u, v) = (a.toward, b.toward);
+    let det = u[0] * -v[1] - u[1] * -v[0];
+    if det.abs() < 0.05 {
+        return None;
+    }
+    let d = [b.centre[0] - a.centre[0], b.centre[1] - a.centre[1]];
+    let t = (d[0] * -v[1] - d[1] * -v[0]) / det;
+    let w = (u[0] * d[1] - u[1] * d[0]) / det;
+    (t > 0.0 && w > 0.0).then(|| [a.centre[0] + t * u[0], a.centre[1] + t * u[1]])
+}
+
+/// The point nearest to the stems' lines in least squares, or `start` when they are parallel.
+fn least_squares_position(stems: &[LitSide], start: [f64; 2]) -> [f64; 2] {
+    let (mut a, mut b) = ([0.0; 3], [0.0; 2]);
+    for l in stems {
+        let u = l.toward;
+        let m = [1.0 - u[0] * u[0], -u[0] * u[1], 1.0 - u[1] * u[1]];
+        a[0] += m[0];
+        a[1] += m[1];
+        a[2] += m[2];
+        b[0] += m[0] * l.centre[0] + m[1] * l.centre[1];
+        b[1] += m[1] * l.centre[0] + m[2] * l.centre[1];
+    }
+    let det = a[0] * a[2] - a[1] * a[1];
+    if !(det.abs() > 1e-9 * (a[0] + a[2]).powi(2)) {
+        return start;
+    }
+    [
+        (a[2] * b[0] - a[1] * b[1]) / det,
+        (a[0] * b[1] - a[1] * b[0]) / det,
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -247,5 +350,50 @@ mod tests {
         }
         assert!(single_scan_position(&stems).is_none());
         assert!(single_scan_position(&stems[..4]).is_none());
+    }
+
+    #[test]
+    fn merged_scans_give_several_positions_and_one_scan_one() {
+        let scans = [[0.0, 0.0], [12.0, 9.0], [-10.0, 11.0]];
+        let lit = |n: usize| -> Vec<LitSide> {
+            (0..40)
+                .map(|k| {
+                    let a = k as f64 * 2.4;
+                    let r = 3.0 + (k % 4) as f64 * 2.0;
+                    let s = scans[k % n];
+                    let c = [s[0] + r * a.cos(), s[1] + r * a.sin()];
+                    let err = (((k * 7) % 11) as f64 - 5.0).to_radians();
+                    let t = (a + std::f64::consts::PI + err).sin_cos();
+                    LitSide {
+                        centre: c,
+                        toward: [t.1, t.0],
+                    }
+                })
+                .collect()
+        };
+        let one = scan_positions(&lit(1));
+        assert_eq!(one.len(), 1, "{one:?}");
+        assert!(one[0][0].hypot(one[0][1]) < 0.3, "{one:?}");
+        let three = scan_positions(&lit(3));
+        assert!(three.len() >= 3, "{three:?}");
+        for s in scans {
+            assert!(
+                three.iter().any(|f| (f[0] - s[0]).hypot(f[1] - s[1]) < 1.0),
+                "{s:?} not among {three:?}"
+            );
+        }
+        // Stems lit from everywhere (a mobile scanner): no position.
+        let scattered: Vec<LitSide> = (0..40)
+            .map(|k| {
+                let a = k as f64 * 2.4;
+                let t = (k as f64 * 1.7).sin_cos();
+                LitSide {
+                    centre: [10.0 * a.cos(), 10.0 * a.sin()],
+                    toward: [t.1, t.0],
+                }
+            })
+            .collect();
+        let none = scan_positions(&scattered);
+        assert!(none.is_empty(), "{none:?}");
     }
 }
