@@ -9,6 +9,15 @@ use cambium_sim::sensor::tls::{self, TlsParams};
 
 /// A 30 m plot (400 stems/ha, shrubs, lean) scanned once from its centre, 0.12° steps.
 fn single_scan(seed: u64, origin: [f64; 3]) -> (forest::Generated, cambium::PointCloud) {
+    scanned_plot(seed, |_| vec![[0.0, 0.0]], origin)
+}
+
+/// The same plot scanned from the positions `at(plot half-side)` gives, merged into one cloud.
+fn scanned_plot(
+    seed: u64,
+    at: impl Fn(f64) -> Vec<[f64; 2]>,
+    origin: [f64; 3],
+) -> (forest::Generated, cambium::PointCloud) {
     let p = ForestParams {
         plot_size_m: 30.0,
         buffer_m: 5.0,
@@ -20,6 +29,7 @@ fn single_scan(seed: u64, origin: [f64; 3]) -> (forest::Generated, cambium::Poin
         &g.scene,
         &TlsParams {
             step_deg: 0.12,
+            positions: at(g.plot_half),
             ..TlsParams::default()
         },
         seed,
@@ -264,24 +274,14 @@ fn merged_tls_scans_are_told_from_a_single_one() {
     // stems' lit sides give several scan positions, so no calliper readings and every
     // position judges the tops. One scan position found there instead (as before) gave height
     // RMSE 2.09 m and DBH 1.06 cm.
-    let p = ForestParams {
-        plot_size_m: 30.0,
-        buffer_m: 5.0,
-        density_per_ha: 400.0,
-        ..ForestParams::default()
-    };
-    let g = forest::generate(&p, 11);
-    let q = 0.5 * g.plot_half;
-    let scan = tls::scan(
-        &g.scene,
-        &TlsParams {
-            step_deg: 0.12,
-            positions: vec![[0.0, 0.0], [-q, -q], [q, -q], [q, q], [-q, q]],
-            ..TlsParams::default()
-        },
+    let (g, cloud) = scanned_plot(
         11,
+        |half| {
+            let q = 0.5 * half;
+            vec![[0.0, 0.0], [-q, -q], [q, -q], [q, q], [-q, q]]
+        },
+        [0.0; 3],
     );
-    let cloud = scan.into_cloud([0.0; 3]);
     let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let r = score(&res.trees, &truth, [0.0, 0.0], 15.0);

@@ -133,25 +133,7 @@ pub fn single_scan_position(stems: &[LitSide]) -> Option<[f64; 2]> {
     let mut w = vec![1.0; stems.len()];
     let mut s = [0.0; 2];
     for _ in 0..10 {
-        // Σ w (I − u uᵀ) s = Σ w (I − u uᵀ) c
-        let (mut a, mut b) = ([0.0; 3], [0.0; 2]);
-        for (l, wi) in stems.iter().zip(&w) {
-            let u = l.toward;
-            let m = [1.0 - u[0] * u[0], -u[0] * u[1], 1.0 - u[1] * u[1]];
-            a[0] += wi * m[0];
-            a[1] += wi * m[1];
-            a[2] += wi * m[2];
-            b[0] += wi * (m[0] * l.centre[0] + m[1] * l.centre[1]);
-            b[1] += wi * (m[1] * l.centre[0] + m[2] * l.centre[1]);
-        }
-        let det = a[0] * a[2] - a[1] * a[1];
-        if !(det.abs() > 1e-9 * (a[0] + a[2]).powi(2)) {
-            return None;
-        }
-        s = [
-            (a[2] * b[0] - a[1] * b[1]) / det,
-            (a[0] * b[1] - a[1] * b[0]) / det,
-        ];
+        s = nearest_to_lines(stems, &w)?;
         for (l, wi) in stems.iter().zip(w.iter_mut()) {
             let d = [s[0] - l.centre[0], s[1] - l.centre[1]];
             let off = (d[0] * l.toward[1] - d[1] * l.toward[0]).abs();
@@ -226,7 +208,7 @@ pub fn scan_positions(stems: &[LitSide]) -> Vec<[f64; 2]> {
             break;
         };
         let inliers: Vec<LitSide> = left.iter().copied().filter(|l| facing(l, x)).collect();
-        let s = least_squares_position(&inliers, x);
+        let s = nearest_to_lines(&inliers, &vec![1.0; inliers.len()]).unwrap_or(x);
         found.push(s);
         left.retain(|l| !facing(l, s) && !facing(l, x));
     }
@@ -256,26 +238,26 @@ fn crossing(a: &LitSide, b: &LitSide) -> Option<[f64; 2]> {
     (t > 0.0 && w > 0.0).then(|| [a.centre[0] + t * u[0], a.centre[1] + t * u[1]])
 }
 
-/// The point nearest to the stems' lines in least squares, or `start` when they are parallel.
-fn least_squares_position(stems: &[LitSide], start: [f64; 2]) -> [f64; 2] {
+/// The point nearest to the stems' lines (each from its centre along its lit side) in weighted
+/// least squares: Σ w (I − u uᵀ) s = Σ w (I − u uᵀ) c. `None` when the lines are parallel.
+fn nearest_to_lines(stems: &[LitSide], w: &[f64]) -> Option<[f64; 2]> {
     let (mut a, mut b) = ([0.0; 3], [0.0; 2]);
-    for l in stems {
+    for (l, wi) in stems.iter().zip(w) {
         let u = l.toward;
         let m = [1.0 - u[0] * u[0], -u[0] * u[1], 1.0 - u[1] * u[1]];
-        a[0] += m[0];
-        a[1] += m[1];
-        a[2] += m[2];
-        b[0] += m[0] * l.centre[0] + m[1] * l.centre[1];
-        b[1] += m[1] * l.centre[0] + m[2] * l.centre[1];
+        a[0] += wi * m[0];
+        a[1] += wi * m[1];
+        a[2] += wi * m[2];
+        b[0] += wi * (m[0] * l.centre[0] + m[1] * l.centre[1]);
+        b[1] += wi * (m[1] * l.centre[0] + m[2] * l.centre[1]);
     }
     let det = a[0] * a[2] - a[1] * a[1];
-    if !(det.abs() > 1e-9 * (a[0] + a[2]).powi(2)) {
-        return start;
-    }
-    [
-        (a[2] * b[0] - a[1] * b[1]) / det,
-        (a[0] * b[1] - a[1] * b[0]) / det,
-    ]
+    (det.abs() > 1e-9 * (a[0] + a[2]).powi(2)).then(|| {
+        [
+            (a[2] * b[0] - a[1] * b[1]) / det,
+            (a[0] * b[1] - a[1] * b[0]) / det,
+        ]
+    })
 }
 
 #[cfg(test)]
