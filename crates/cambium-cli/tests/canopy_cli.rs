@@ -115,6 +115,27 @@ fn from_an_als_cloud_to_crowns_dbh_and_biomass() {
         tops.len()
     );
 
+    // The same tops with their highest returns for heights: the apex estimate lies above.
+    let (code, _, err) = cambium(&[
+        "treetops",
+        laz.to_str().unwrap(),
+        "-o",
+        &p("tops_hr.csv"),
+        "--highest-return",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (_, seen) = read_csv(&d.path().join("tops_hr.csv"));
+    assert_eq!(seen.len(), tops.len());
+    let mut rise = 0.0;
+    for (a, b) in tops.iter().zip(&seen) {
+        assert_eq!((&a[1], &a[2]), (&b[1], &b[2]));
+        let (ha, hb): (f64, f64) = (a[3].parse().unwrap(), b[3].parse().unwrap());
+        assert!(ha >= hb, "apex {ha} below the highest return {hb}");
+        rise += ha - hb;
+    }
+    let rise = rise / tops.len() as f64;
+    assert!(rise > 0.05 && rise < 1.5, "mean apex rise {rise} m");
+
     // Crowns by both methods, as GeoJSON polygons with areas, and the labelled cloud.
     for m in ["watershed", "dalponte"] {
         let out = p(&format!("crowns_{m}.geojson"));

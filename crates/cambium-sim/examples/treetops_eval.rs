@@ -3,7 +3,8 @@
 //! one-to-one within 2 m.
 //! Run: `cargo run --release -p cambium-sim --example treetops_eval [SEEDS]`
 //! Env: DENSITY (stems/ha, 350), CONIFER (fraction, 0.6), PULSES (per m², 15), SLOPE (0.08),
-//! DSM (1: maxima on elevations), and the detector's RES, CLOSING, SIGMA, WA, WB, HMIN, PA, PF.
+//! DSM (1: maxima on elevations), and the detector's RES, CLOSING, SIGMA, WA, WB, HMIN, PA, PF, APEX (0: heights of the
+//! highest returns).
 
 use cambium::canopy::{self, tops_as_rows, CanopyPoints, Treetops, Window};
 use cambium::eval::{evaluate, EvalParams};
@@ -47,6 +48,7 @@ fn main() {
         },
         hmin: env("HMIN", d.hmin),
         prominence: (env("PA", d.prominence.0), env("PF", d.prominence.1)),
+        apex: env("APEX", 1.0) > 0.0,
     };
     let mut sums = [[0.0f64; 4]; 2];
     for seed in 1..=seeds {

@@ -1,6 +1,7 @@
 //! Treetops on simulated ALS against the truth: the default detector finds at least as much of
 //! the upper canopy as lidR's lmf(ws = 5), and stays precise on a steep slope where the
-//! normalised surface tilts crowns (it looks for maxima on elevations).
+//! normalised surface tilts crowns (it looks for maxima on elevations); its heights, taken at
+//! the estimated apex, are within 0.9 m of the truth.
 
 use cambium::canopy::{self, tops_as_rows, CanopyPoints, Treetops, Window};
 use cambium::eval::{evaluate, EvalParams, Report};
@@ -60,10 +61,12 @@ fn default_detector_against_lmf_on_gentle_and_steep_ground() {
             ours.f1,
             lmf.f1
         );
+        // The apex estimate (the highest returns alone: 1.08 / 1.09 m, bias -0.75 m).
         assert!(
-            ours.height.rmse < 1.3,
-            "slope {slope}: height RMSE {}",
-            ours.height.rmse
+            ours.height.rmse < 0.9 && ours.height.bias.abs() < 0.5,
+            "slope {slope}: height RMSE {} bias {}",
+            ours.height.rmse,
+            ours.height.bias
         );
     }
 }

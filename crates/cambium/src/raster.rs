@@ -36,6 +36,26 @@ impl Raster {
         }
     }
 
+    /// A raster covering the extent (as [`Raster::covering`]) with `f(x, y)` at each cell
+    /// centre: a surface drawn from a formula, as tests and synthetic scenes need.
+    pub fn from_fn(
+        xmin: f64,
+        ymin: f64,
+        xmax: f64,
+        ymax: f64,
+        res: f64,
+        f: impl Fn(f64, f64) -> f64,
+    ) -> Raster {
+        let mut r = Raster::covering(xmin, ymin, xmax, ymax, res);
+        for row in 0..r.ny {
+            for col in 0..r.nx {
+                let (x, y) = r.center(col, row);
+                r.data[row * r.nx + col] = f(x, y) as f32;
+            }
+        }
+        r
+    }
+
     /// Centre of cell (col, row).
     pub fn center(&self, col: usize, row: usize) -> (f64, f64) {
         (

@@ -80,7 +80,8 @@ pub struct ChmArgs {
     /// pitfree: longest triangle edge of the lowest layer and of the others (m; 0 keeps all).
     #[arg(long, value_delimiter = ',', default_value = "0,1")]
     pub max_edges: Vec<f64>,
-    /// Filters applied in order: mean:N, median:N (N odd, cells), gaussian:SIGMA_M, closing:N.
+    /// Filters applied in order: mean:N, median:N (N odd, cells), gaussian:SIGMA_M, closing:N,
+    /// fillpits:N (a closing by reconstruction: fills only enclosed pits).
     #[arg(long, value_delimiter = ',')]
     pub smooth: Vec<String>,
     /// A surface model of elevations (z), not heights above ground.
@@ -186,6 +187,11 @@ pub struct TreetopsArgs {
     /// Detector: keep a top only if it rises this much (m) above the saddle to a higher one.
     #[arg(long, default_value_t = 0.0)]
     pub min_prominence: f64,
+    /// Detector: report each top's highest return as its height. By default height_m is the
+    /// apex estimated above it from the crown's slope and the pulse density (a sparse scan
+    /// rarely hits a conifer's apex; see `canopy::apex_rise`); lmf always reports the point.
+    #[arg(long)]
+    pub highest_return: bool,
     #[command(flatten)]
     pub cloud: CloudIn,
 }
@@ -299,6 +305,7 @@ fn detector(a: &TreetopsArgs) -> Treetops {
         sigma: a.sigma,
         hmin: a.hmin.unwrap_or(d.hmin),
         prominence: (a.min_prominence, 0.0),
+        apex: !a.highest_return,
         ..d
     }
 }

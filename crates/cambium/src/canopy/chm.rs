@@ -76,7 +76,7 @@ impl<'a> CanopyPoints<'a> {
         self.h[i].is_finite() && self.x[i].is_finite() && self.y[i].is_finite()
     }
 
-    fn is_first(&self, i: usize) -> bool {
+    pub(crate) fn is_first(&self, i: usize) -> bool {
         self.first.is_none_or(|r| r[i] <= 1)
     }
 }

@@ -399,15 +399,11 @@ mod tests {
 
     /// Two cone crowns, tops 20 m at (5, 5) and 16 m at (12, 5), on 0.5 m cells.
     fn two_cones() -> (Raster, Vec<Top>) {
-        let mut r = Raster::covering(0.0, 0.0, 17.9, 9.9, 0.5);
-        for row in 0..r.ny {
-            for col in 0..r.nx {
-                let (x, y) = r.center(col, row);
-                let a = 20.0 - 3.0 * (x - 5.0).hypot(y - 5.0);
-                let b = 16.0 - 3.0 * (x - 12.0).hypot(y - 5.0);
-                r.data[row * r.nx + col] = a.max(b).max(0.5) as f32;
-            }
-        }
+        let r = Raster::from_fn(0.0, 0.0, 17.9, 9.9, 0.5, |x, y| {
+            let a = 20.0 - 3.0 * (x - 5.0).hypot(y - 5.0);
+            let b = 16.0 - 3.0 * (x - 12.0).hypot(y - 5.0);
+            a.max(b).max(0.5)
+        });
         let tops = vec![
             Top {
                 x: 5.2,

@@ -7,7 +7,8 @@ use crate::raster::Raster;
 
 /// Per cell, the highest point so far: by `key` (the height above ground for a canopy height
 /// model; the elevation for a surface model), with that point's height above ground and its
-/// position (as f32 offsets from the cell's corner: within a micrometre).
+/// position (as f32 offsets from the cell's corner: within a micrometre), and how many first
+/// returns fell in it (every point when return numbers are unknown).
 #[derive(Clone, Debug)]
 pub struct HighestPoints {
     /// Cell geometry, and the key of each cell's highest point (`nodata` when empty).
@@ -17,6 +18,7 @@ pub struct HighestPoints {
     dy: Vec<f32>,
     /// The key in full precision (to take a terrain off it later).
     key64: Vec<f64>,
+    first_returns: Vec<u32>,
     /// Points that fell outside the grid (left out).
     pub outside: u64,
 }
@@ -47,6 +49,7 @@ impl HighestPoints {
             dx: vec![0.0; n],
             dy: vec![0.0; n],
             key64: vec![0.0; n],
+            first_returns: vec![0; n],
             outside: 0,
         })
     }
@@ -64,15 +67,16 @@ impl HighestPoints {
         let [x0, y0, x1, y1] = super::chm::extent(pts, usable).ok_or(ChmError::Empty)?;
         let mut g = HighestPoints::new(x0, y0, x1, y1, res)?;
         for i in (0..pts.x.len()).filter(|&i| usable(i)) {
-            g.add(pts.x[i], pts.y[i], pts.h[i], z.map(|z| z[i]));
+            g.add(pts.x[i], pts.y[i], pts.h[i], z.map(|z| z[i]), pts.is_first(i));
         }
         Ok(g)
     }
 
-    /// One point: height above ground `h` and, for a surface model, elevation `z` (the key).
-    /// Of equal keys the first added stays. Non-finite values are left out.
+    /// One point: height above ground `h` and, for a surface model, elevation `z` (the key);
+    /// `first` when it is a first return (or return numbers are unknown). Of equal keys the
+    /// first added stays. Non-finite values are left out.
     #[inline]
-    pub fn add(&mut self, x: f64, y: f64, h: f64, z: Option<f64>) {
+    pub fn add(&mut self, x: f64, y: f64, h: f64, z: Option<f64>, first: bool) {
         let key = z.unwrap_or(h);
         if !(x.is_finite() && y.is_finite() && h.is_finite() && key.is_finite()) {
             return;
@@ -82,6 +86,9 @@ impl HighestPoints {
             return;
         };
         let k = r * self.key.nx + c;
+        if first {
+            self.first_returns[k] = self.first_returns[k].saturating_add(1);
+        }
         let cur = self.key.data[k];
         if cur == self.key.nodata || key as f32 > cur {
             let res = self.key.res;
@@ -143,6 +150,11 @@ impl HighestPoints {
         ))
     }
 
+    /// First returns in cell `k` (row-major).
+    pub fn first_returns(&self, k: usize) -> u32 {
+        self.first_returns[k]
+    }
+
     /// The highest of the cells' highest points within `reach` of (x, y), by key.
     pub fn highest_within(&self, x: f64, y: f64, reach: f64) -> Option<(f64, f64, f32, f64)> {
         let g = &self.key;
@@ -191,9 +203,10 @@ pub fn highest_points_of_las(
     let mut g = grid_of_header(chunks.header(), res)?;
     each_chunk(&mut chunks, "reading", progress, |c| {
         let ground = terrain.map(|t| t.heights(&c.x, &c.y));
+        let first = |i: usize| c.return_number.as_ref().is_none_or(|r| r[i] <= 1);
         for i in 0..c.len() {
             let h = c.z[i] - ground.as_ref().map_or(0.0, |g| g[i]);
-            g.add(c.x[i], c.y[i], h, key_by_elevation.then_some(c.z[i]));
+            g.add(c.x[i], c.y[i], h, key_by_elevation.then_some(c.z[i]), first(i));
         }
         true
     })?;
@@ -213,8 +226,9 @@ pub fn highest_points_and_ground_of_las(
     let mut g = grid_of_header(chunks.header(), res)?;
     let mut ground = Vec::new();
     each_chunk(&mut chunks, "reading", progress, |c| {
+        let first = |i: usize| c.return_number.as_ref().is_none_or(|r| r[i] <= 1);
         for i in 0..c.len() {
-            g.add(c.x[i], c.y[i], c.z[i], Some(c.z[i]));
+            g.add(c.x[i], c.y[i], c.z[i], Some(c.z[i]), first(i));
         }
         push_ground(c, &mut ground)
     })?;
@@ -330,7 +344,7 @@ mod tests {
             Err(ChmError::Empty)
         ));
         let mut g = HighestPoints::new(0.0, 0.0, 1.0, 1.0, 0.5).unwrap();
-        g.add(5.0, 5.0, 1.0, None);
+        g.add(5.0, 5.0, 1.0, None, true);
         assert_eq!((g.outside, g.filled()), (1, 0));
     }
 }

@@ -1,10 +1,12 @@
 //! Canopy: surface and canopy height rasters, treetops, crowns.
 //!
 //! - [`chm`]: `rasterize_canopy(&pts, res, &ChmMethod::..)` — p2r, TIN, pit-free;
-//! - [`highest`]: each cell's highest point, gathered point by point (from a stream);
-//! - [`smooth`]: mean, median, Gaussian and closing filters of a raster;
+//! - [`highest`]: each cell's highest point and first-return count, gathered point by point
+//!   (from a stream);
+//! - [`smooth`]: mean, median, Gaussian, closing and pit-filling filters of a raster;
 //! - [`treetops`]: local maxima on points (lidR's `lmf`) or on a raster, and the default
-//!   detector `detect_treetops` (smoothed CHM, height-dependent window, prominence test);
+//!   detector `detect_treetops` (smoothed CHM, height-dependent window, prominence test,
+//!   heights at the apex estimated above the highest return: `apex_rise`);
 //! - [`crowns`]: marker-controlled watershed and Dalponte & Coomes (2016) region growing,
 //!   crown areas and outlines.
 

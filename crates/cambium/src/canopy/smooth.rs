@@ -18,6 +18,11 @@ pub enum Smooth {
     Gaussian { sigma: f64 },
     /// Grey closing with a disc of `size` cells across.
     Closing { size: usize },
+    /// Closing by reconstruction with a disc of `size` cells across: fills the pits the closing
+    /// fills (enclosed and narrower than the disc) but leaves every other shape as it was, so a
+    /// small crown beside a taller one keeps its peak instead of becoming the taller one's
+    /// shoulder (Soille 2003, *Morphological Image Analysis*, §6.3.7).
+    FillPits { size: usize },
 }
 
 impl std::str::FromStr for Smooth {
@@ -25,7 +30,8 @@ impl std::str::FromStr for Smooth {
     /// `mean:3`, `median:3`, `gaussian:0.5` (σ in m), `closing:5`.
     fn from_str(s: &str) -> Result<Smooth, String> {
         let (name, v) = s.split_once(':').unwrap_or((s, ""));
-        let bad = || format!("expected mean:N, median:N, gaussian:SIGMA_M or closing:N, got '{s}'");
+        let bad =
+            || format!("expected mean:N, median:N, gaussian:SIGMA_M, closing:N or fillpits:N, got '{s}'");
         let cells = || -> Result<usize, String> {
             let n: usize = v.parse().map_err(|_| bad())?;
             if n == 0 || n.is_multiple_of(2) || n > 101 {
@@ -39,6 +45,7 @@ impl std::str::FromStr for Smooth {
             "mean" => Ok(Smooth::Mean { size: cells()? }),
             "median" => Ok(Smooth::Median { size: cells()? }),
             "closing" => Ok(Smooth::Closing { size: cells()? }),
+            "fillpits" => Ok(Smooth::FillPits { size: cells()? }),
             "gaussian" => {
                 let sigma: f64 = v.parse().map_err(|_| bad())?;
                 if !(sigma > 0.0 && sigma < 100.0) {
@@ -88,7 +95,75 @@ pub fn smooth(r: &Raster, how: &Smooth) -> Raster {
             }
             closed
         }
+        Smooth::FillPits { size } => {
+            let k = disc(size as f64 / 2.0);
+            let dilated = rank(r, &k, |v| v.iter().copied().fold(f32::MIN, f32::max));
+            reconstruct_by_erosion(&dilated, r)
+        }
     }
+}
+
+/// The lowest surface between `mask` and `marker` (≥ mask) that has no regional minimum the
+/// marker lacks: each cell takes the lowest, over paths to any cell, of the highest mask value
+/// on the path and the marker at its end; computed by a priority flood from the lowest marker
+/// values (Vincent 1993). Empty cells are walls.
+fn reconstruct_by_erosion(marker: &Raster, mask: &Raster) -> Raster {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    #[derive(PartialEq)]
+    struct Key(f32);
+    impl Eq for Key {}
+    impl PartialOrd for Key {
+        fn partial_cmp(&self, o: &Key) -> Option<std::cmp::Ordering> {
+            Some(self.cmp(o))
+        }
+    }
+    impl Ord for Key {
+        fn cmp(&self, o: &Key) -> std::cmp::Ordering {
+            self.0.total_cmp(&o.0)
+        }
+    }
+    let mut out = marker.clone();
+    let (nx, ny) = (mask.nx, mask.ny);
+    let mut heap = BinaryHeap::new();
+    for i in 0..nx * ny {
+        if mask.get(i % nx, i / nx).is_some() {
+            heap.push(Reverse((Key(out.data[i]), i)));
+        } else {
+            out.data[i] = mask.nodata;
+        }
+    }
+    while let Some(Reverse((Key(v), i))) = heap.pop() {
+        if v > out.data[i] {
+            continue;
+        }
+        let (row, col) = (i / nx, i % nx);
+        for (dr, dc) in [
+            (-1, -1),
+            (-1, 0),
+            (-1, 1),
+            (0, -1),
+            (0, 1),
+            (1, -1),
+            (1, 0),
+            (1, 1),
+        ] {
+            let (rr, cc) = (row as isize + dr, col as isize + dc);
+            if rr < 0 || cc < 0 || rr >= ny as isize || cc >= nx as isize {
+                continue;
+            }
+            let j = rr as usize * nx + cc as usize;
+            let Some(m) = mask.get(cc as usize, rr as usize) else {
+                continue;
+            };
+            let cand = v.max(m);
+            if cand < out.data[j] {
+                out.data[j] = cand;
+                heap.push(Reverse((Key(cand), j)));
+            }
+        }
+    }
+    out
 }
 
 fn square(h: isize) -> Vec<(isize, isize, f64)> {
@@ -166,7 +241,7 @@ mod tests {
 
     #[test]
     fn filters_keep_a_flat_surface_and_remove_a_pit() {
-        for how in ["mean:3", "median:5", "gaussian:1.5", "closing:3"] {
+        for how in ["mean:3", "median:5", "gaussian:1.5", "closing:3", "fillpits:3"] {
             let f: Smooth = how.parse().unwrap();
             let mut r = flat(10.0);
             let out = smooth(&r, &f);
@@ -176,7 +251,9 @@ mod tests {
             let out = smooth(&r, &f);
             let v = out.get(5, 5).unwrap();
             match f {
-                Smooth::Median { .. } | Smooth::Closing { .. } => assert_eq!(v, 10.0, "{how}"),
+                Smooth::Median { .. } | Smooth::Closing { .. } | Smooth::FillPits { .. } => {
+                    assert_eq!(v, 10.0, "{how}")
+                }
                 _ => assert!(v > 5.0, "{how}: {v}"),
             }
         }
@@ -187,7 +264,28 @@ mod tests {
         assert_eq!(out.get(0, 0), None);
         assert!((out.get(1, 0).unwrap() - 10.0).abs() < 1e-5);
         assert!("median:4".parse::<Smooth>().is_err());
+        assert_eq!("fillpits:5".parse::<Smooth>(), Ok(Smooth::FillPits { size: 5 }));
         assert!("blur:3".parse::<Smooth>().is_err());
         assert!("gaussian:-1".parse::<Smooth>().is_err());
+    }
+
+    /// A small cone 3 m from a tall one (1 m cells): the closing raises the notch between them
+    /// to the small top's height, so it becomes the tall crown's shoulder; the fill by
+    /// reconstruction leaves the notch (it is open to the ground around) and the peak.
+    #[test]
+    fn filling_pits_keeps_a_small_crown_beside_a_tall_one() {
+        let r = Raster::from_fn(0.0, 0.0, 19.9, 9.9, 1.0, |x, y| {
+            let tall = 25.0 - 4.0 * (x - 6.5).hypot(y - 4.5);
+            let small = 14.0 - 4.0 * (x - 10.5).hypot(y - 4.5);
+            tall.max(small).max(0.0)
+        });
+        let (peak, notch) = ((10, 5), (9, 5));
+        let before = (r.get(peak.0, peak.1).unwrap(), r.get(notch.0, notch.1).unwrap());
+        assert!(before.0 > before.1, "{before:?}");
+        let closed = smooth(&r, &Smooth::Closing { size: 5 });
+        assert!(closed.get(notch.0, notch.1).unwrap() >= closed.get(peak.0, peak.1).unwrap());
+        let filled = smooth(&r, &Smooth::FillPits { size: 5 });
+        assert_eq!(filled.get(peak.0, peak.1).unwrap(), before.0);
+        assert_eq!(filled.get(notch.0, notch.1).unwrap(), before.1);
     }
 }

@@ -99,15 +99,11 @@ mod tests {
 
     #[test]
     fn two_peaks_and_a_plateau() {
-        let mut r = Raster::covering(0.0, 0.0, 9.9, 9.9, 1.0);
-        for row in 0..r.ny {
-            for col in 0..r.nx {
-                let (x, y) = r.center(col, row);
-                let a = 20.0 - ((x - 2.5).powi(2) + (y - 2.5).powi(2)).sqrt() * 3.0;
-                let b = 15.0 - ((x - 7.5).powi(2) + (y - 7.5).powi(2)).sqrt() * 3.0;
-                r.data[row * r.nx + col] = a.max(b).max(0.0) as f32;
-            }
-        }
+        let mut r = Raster::from_fn(0.0, 0.0, 9.9, 9.9, 1.0, |x, y| {
+            let a = 20.0 - (x - 2.5).hypot(y - 2.5) * 3.0;
+            let b = 15.0 - (x - 7.5).hypot(y - 7.5) * 3.0;
+            a.max(b).max(0.0)
+        });
         let t = local_maxima(&r, &Window::Fixed(3.0), 2.0);
         assert_eq!(t.len(), 2, "{t:?}");
         r.data.iter_mut().for_each(|v| *v = 5.0);
@@ -221,6 +217,14 @@ pub struct Treetops {
     /// A top must rise above its saddle to a higher top by max(prominence.0, prominence.1 × h);
     /// (0, 0) switches the test off.
     pub prominence: (f64, f64),
+    /// Report each top's height as its apex, estimated from its highest return and how sparsely
+    /// and steeply its crown was sampled ([`apex_rise`]), rather than the highest return itself.
+    #[serde(default = "yes")]
+    pub apex: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for Treetops {
@@ -237,6 +241,7 @@ impl Default for Treetops {
             },
             hmin: 5.0,
             prominence: (0.0, 0.0),
+            apex: true,
         }
     }
 }
@@ -286,11 +291,80 @@ pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) ->
     // and a half of the filtered maximum.
     let reach = 1.5 * grid.key.res;
     for t in &mut tops {
-        if let Some((x, y, _, h)) = grid.highest_within(t.x, t.y, reach) {
-            *t = Top { x, y, h };
+        if let Some((x, y, key, h)) = grid.highest_within(t.x, t.y, reach) {
+            let rise = if p.apex {
+                apex_rise(grid, x, y, key as f64)
+            } else {
+                0.0
+            };
+            *t = Top { x, y, h: h + rise };
         }
     }
     (tops, surface)
+}
+
+/// How far a crown's apex lies, on average, above its highest return at (x, y) (key `top`):
+/// pulses of density ρ (a Poisson process) hit nearest the apex at a mean distance
+/// 1 / (2 √ρ), and a crown falling away at slope s from its apex is s times that lower there
+/// (the cause of the well-known underestimation of conifer heights by ALS; Næsset & Økland
+/// 2002, *Remote Sens. Environ.* 79: 105–115). s is the median, over eight sectors, of the
+/// drop to the sector's highest cell point 0.5–1.25 m away (over that distance less the
+/// highest return's own mean distance from the apex); ρ the first returns per m² of the cells
+/// there. 0 when fewer than five sectors hold a point (an isolated top, an edge).
+/// Only geometry: returns from inside a porous crown lie deeper still, which this leaves out.
+pub fn apex_rise(grid: &super::highest::HighestPoints, x: f64, y: f64, top: f64) -> f64 {
+    const R: f64 = 1.25;
+    let g = &grid.key;
+    let span = (R / g.res).ceil() as isize + 1;
+    let c0 = ((x - g.x0) / g.res).floor() as isize;
+    let r0 = ((g.y0 - y) / g.res).floor() as isize;
+    let mut sectors = [(f64::NEG_INFINITY, 0.0f64); 8];
+    let (mut cells, mut hits) = (0usize, 0u64);
+    for r in (r0 - span).max(0)..=(r0 + span).min(g.ny as isize - 1) {
+        for c in (c0 - span).max(0)..=(c0 + span).min(g.nx as isize - 1) {
+            let k = r as usize * g.nx + c as usize;
+            let (cx, cy) = (g.x0 + (c as f64 + 0.5) * g.res, g.y0 - (r as f64 + 0.5) * g.res);
+            if (cx - x).hypot(cy - y) > R {
+                continue;
+            }
+            cells += 1;
+            hits += grid.first_returns(k) as u64;
+            let Some((px, py, key, _)) = grid.point(k) else {
+                continue;
+            };
+            let d = (px - x).hypot(py - y);
+            if !(0.5..=R).contains(&d) {
+                continue;
+            }
+            let a = (py - y).atan2(px - x) + std::f64::consts::PI;
+            let s = ((a / std::f64::consts::FRAC_PI_4) as usize).min(7);
+            if key as f64 > sectors[s].0 {
+                sectors[s] = (key as f64, d);
+            }
+        }
+    }
+    if hits == 0 {
+        return 0.0;
+    }
+    // The highest return lies itself about `gap` from the apex, so a point d from it lies on
+    // average d - gap lower on the cone, not d.
+    let gap = 1.0 / (2.0 * (hits as f64 / (cells as f64 * g.res * g.res)).sqrt());
+    let mut slopes: Vec<f64> = sectors
+        .iter()
+        .filter(|s| s.0.is_finite() && s.1 > 2.0 * gap)
+        .map(|&(k, d)| ((top - k) / (d - gap)).clamp(0.0, 10.0))
+        .collect();
+    if slopes.len() < 5 {
+        return 0.0;
+    }
+    slopes.sort_by(f64::total_cmp);
+    let n = slopes.len();
+    let slope = if n % 2 == 1 {
+        slopes[n / 2]
+    } else {
+        0.5 * (slopes[n / 2 - 1] + slopes[n / 2])
+    };
+    slope * gap
 }
 
 /// Empty cells take the mean of their filled neighbours, `passes` times (density gaps inside
@@ -408,5 +482,58 @@ mod point_tests {
         assert_eq!("5".parse::<Window>().unwrap(), Window::Fixed(5.0));
         assert_eq!("2 + 0.15*h".parse::<Window>().unwrap().diameter(20.0), 5.0);
         assert!("2 + x".parse::<Window>().is_err());
+    }
+
+    /// Cones of slope 4 sampled at 16 returns per m² (uniformly at random): the highest return
+    /// lies on average 4 / (2 √16) = 0.5 m below the apex, and the estimated rise takes that
+    /// back; a flat top and a lone return rise by nothing.
+    #[test]
+    fn the_apex_rise_undoes_the_sampling_gap_of_a_cone() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (slope, density, n_cones) = (4.0, 16.0, 300);
+        let (mut gap, mut left) = (0.0, 0.0);
+        for _ in 0..n_cones {
+            let (ax, ay): (f64, f64) = (rng.random_range(0.0..0.5), rng.random_range(0.0..0.5));
+            let n = (density * 36.0) as usize;
+            let (mut x, mut y, mut h) = (vec![], vec![], vec![]);
+            for _ in 0..n {
+                let (px, py): (f64, f64) = (rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0));
+                x.push(px);
+                y.push(py);
+                h.push(20.0 - slope * (px - ax).hypot(py - ay));
+            }
+            let g = crate::canopy::HighestPoints::of_points(
+                &crate::canopy::CanopyPoints::new(&x, &y, &h),
+                None,
+                0.5,
+            )
+            .unwrap();
+            let (tx, ty, key, th) = g.highest_within(ax, ay, 0.75).unwrap();
+            gap += 20.0 - th;
+            left += 20.0 - th - apex_rise(&g, tx, ty, key as f64);
+        }
+        let (gap, left) = (gap / n_cones as f64, left / n_cones as f64);
+        assert!((gap - 0.5).abs() < 0.06, "mean gap {gap}");
+        println!("mean gap {gap:.3} m, after the rise {left:.3} m");
+        assert!(left.abs() < 0.06, "mean gap after the rise {left}");
+
+        let (mut x, mut y) = (vec![], vec![]);
+        for i in 0..400 {
+            x.push((i % 20) as f64 * 0.3);
+            y.push((i / 20) as f64 * 0.3);
+        }
+        let h = vec![15.0; x.len()];
+        let g =
+            crate::canopy::HighestPoints::of_points(&crate::canopy::CanopyPoints::new(&x, &y, &h), None, 0.5)
+                .unwrap();
+        assert_eq!(apex_rise(&g, 3.0, 3.0, 15.0), 0.0);
+        let g = crate::canopy::HighestPoints::of_points(
+            &crate::canopy::CanopyPoints::new(&[1.0], &[1.0], &[9.0]),
+            None,
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(apex_rise(&g, 1.0, 1.0, 9.0), 0.0);
     }
 }
