@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env STEP: TLS angular step, degrees; SCANS: 1, 4 (corners of the plot's middle square) or 5 (and its centre) TLS positions; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
+//! (env STEP: TLS angular step, degrees; SCANS: 1, 4 (corners of the plot's middle square) or 5 (and its centre) TLS positions; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; GROUND=1: the terrain under each tree against the truth; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -145,6 +145,34 @@ fn main() {
             plot: Some((0.0, 0.0, half)),
         },
     );
+    // Detections in the plot matched to no true tree, with the nearest true tree.
+    let matched: std::collections::HashSet<usize> = r.pairs.iter().map(|p| p.detected).collect();
+    for (k, d) in res.trees.iter().enumerate() {
+        if matched.contains(&k) || d.x.hypot(d.y) > half {
+            continue;
+        }
+        let near = g.trees.iter().min_by(|a, b| {
+            (a.x - d.x)
+                .hypot(a.y - d.y)
+                .total_cmp(&(b.x - d.x).hypot(b.y - d.y))
+        });
+        if let Some(t) = near {
+            println!(
+                "unmatched {:.2},{:.2} dbh {:.1} cm ({} slices, arc {:.2}, rmse {:.1} mm, lean {:.1}°, quality {:.2}): nearest true tree {} {:.2} m away, dbh {:.1} cm",
+                d.x,
+                d.y,
+                d.dbh_m.map_or(f64::NAN, |v| 100.0 * v),
+                d.n_slices,
+                d.arc_coverage.unwrap_or(f64::NAN),
+                d.rmse_m.map_or(f64::NAN, |v| 1000.0 * v),
+                d.lean_deg,
+                d.quality,
+                t.tree_id,
+                (t.x - d.x).hypot(t.y - d.y),
+                100.0 * t.dbh_m
+            );
+        }
+    }
     println!(
         "tree  ref_dbh_cm  est_dbh_cm  err_cm  ref_h  est_h  slices  arc  rmse_mm  x,y  top  source  note"
     );
@@ -169,6 +197,23 @@ fn main() {
             d.height_source,
             d.note
         );
+        if std::env::var("GROUND").is_ok() {
+            // The terrain under the tree (the median over its points below 3 m) against the truth.
+            let mut g0: Vec<f64> = (0..cloud.len())
+                .filter(|&i| {
+                    (cloud.x[i] - t.x).hypot(cloud.y[i] - t.y) < 0.6 && res.height_above_ground[i] < 3.0
+                })
+                .map(|i| cloud.z[i] - res.height_above_ground[i])
+                .collect();
+            g0.sort_by(f64::total_cmp);
+            let m = g0.get(g0.len() / 2).copied().unwrap_or(f64::NAN);
+            println!(
+                "      ground ours {:.3} truth {:.3} diff {:+.3}",
+                m,
+                t.z_ground,
+                m - t.z_ground
+            );
+        }
         if std::env::var("SE").is_ok() {
             println!(
                 "      se_cm {:.2} quality {:.2}",

@@ -37,6 +37,9 @@ impl Default for TerrainParams {
     }
 }
 
+/// The least step of the ray march (m).
+const MIN_STEP_M: f64 = 1e-3;
+
 #[derive(Clone, Debug)]
 pub struct Terrain {
     z0: f64,
@@ -140,6 +143,25 @@ impl Terrain {
     /// First crossing of the ray into the ground in `(t_min, t_max)`.
     pub fn intersect(&self, o: V3, d: V3, t_min: f64, t_max: f64) -> Option<f64> {
         let step_scale = 1.0 / (1.0 + self.lipschitz * self.lipschitz).sqrt();
+        let below = |t: f64| {
+            let q = at(o, d, t);
+            q[2] - self.height(q[0], q[1]) <= 0.0
+        };
+        // The crossing between `lo` (above the ground) and `hi` (on or under it).
+        let bisect = |mut lo: f64, mut hi: f64| {
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if below(mid) {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+                if hi - lo < 1e-5 {
+                    break;
+                }
+            }
+            0.5 * (lo + hi)
+        };
         let mut t = t_min;
         let mut prev: Option<(f64, f64)> = None;
         for _ in 0..400 {
@@ -158,28 +180,23 @@ impl Terrain {
             }
             let g = p[2] - self.height(p[0], p[1]);
             if g <= 0.0 {
-                let (mut lo, mut hi) = match prev {
-                    Some((tp, _)) => (tp, t),
-                    None => return Some(t),
-                };
-                for _ in 0..40 {
-                    let mid = 0.5 * (lo + hi);
-                    let q = at(o, d, mid);
-                    if q[2] - self.height(q[0], q[1]) > 0.0 {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                    if hi - lo < 1e-5 {
-                        break;
-                    }
-                }
-                return Some(0.5 * (lo + hi));
+                return Some(match prev {
+                    Some((tp, _)) => bisect(tp, t),
+                    None => t,
+                });
             }
             prev = Some((t, g));
-            t += (g * step_scale).max(1e-3);
+            t += (g * step_scale).max(MIN_STEP_M);
         }
-        None
+        // Out of steps on a ray nearly parallel to the ground (it creeps on by the least
+        // step): if it is under the ground by `t_max`, where it met something else (a stem's
+        // buried foot), it crossed on the way.
+        match prev {
+            Some((tp, _)) if t_max.is_finite() && self.inside(at(o, d, t_max)) && below(t_max) => {
+                Some(bisect(tp, t_max))
+            }
+            _ => None,
+        }
     }
 
     fn could_enter(&self, o: V3, d: V3, t: f64) -> bool {
@@ -213,6 +230,30 @@ mod tests {
         }
         // Upward ray never hits.
         assert!(t.intersect(o, [0.0, 0.0, 1.0], 0.0, 100.0).is_none());
+    }
+
+    /// A ray sinking 2 mm a metre towards a sloping plane from 0.5 m above it meets it about
+    /// 250 m on, far beyond the marcher's step budget: the crossing is still found before what
+    /// the ray met under the ground.
+    #[test]
+    fn a_ray_nearly_parallel_to_the_ground_still_meets_it() {
+        let p = TerrainParams {
+            slope: 0.1,
+            slope_azimuth_deg: 180.0,
+            relief_amplitude: 0.0,
+            roughness_amplitude: 0.0,
+            ..TerrainParams::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let t = Terrain::new(&p, [-500.0, -500.0], [500.0, 500.0], &mut rng);
+        // The ground rises 0.1 a metre along +x; the ray climbs 0.098.
+        let n = (1.0f64 + 0.098 * 0.098).sqrt();
+        let d = [1.0 / n, 0.0, 0.098 / n];
+        let o = [0.0, 0.0, t.height(0.0, 0.0) + 0.5];
+        let hit = t.intersect(o, d, 0.0, 300.0).expect("the ray meets the ground");
+        let q = at(o, d, hit);
+        assert!((q[0] - 250.0).abs() < 0.5, "met at x = {}", q[0]);
+        assert!(t.intersect(o, d, 0.0, 200.0).is_none(), "not yet at 200 m");
     }
 
     #[test]

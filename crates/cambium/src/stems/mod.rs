@@ -182,6 +182,10 @@ impl Inventory {
             hidden_base: false,
             thin: 0.015,
             eps_range: (0.04, 0.15),
+            // Seen from many places along the path, a stem shows on most of its curve's 26
+            // levels (on simulated MLS plots, seeds 11–15, every true stem on 25 or 26; a shrub
+            // and a branch taken for stems on 5 and 8): a third of them, as if hidden up to 2.2 m.
+            min_curve: (9, 0.8),
             ..Inventory::tls()
         }
     }

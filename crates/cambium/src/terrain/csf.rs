@@ -46,7 +46,9 @@ pub enum Collision {
     #[default]
     Nearest,
     /// The lowest point of the particle's cell: for TLS/MLS clouds, where a cell holds many
-    /// points and the nearest may be a stem or a shrub.
+    /// points and the nearest may be a stem or a shrub. In a cell of ten points or more, the
+    /// third lowest: a lone point under the ground (multipath, a ray through a stem's foot)
+    /// would otherwise pin the cloth below it, and the ground around would fail the threshold.
     Lowest,
 }
 
@@ -130,19 +132,47 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
     let np = nx * ny;
     // Collision heights: the (inverted) height of the xy-nearest point.
     let mut ihv = vec![f64::NAN; np];
-    let mut best_d = vec![f64::INFINITY; np];
-    for &i in &finite {
-        let fx = (cloud.x[i] - ox) / res;
-        let fy = (cloud.y[i] - oy) / res;
-        let (ix, iy) = (fx.round() as usize, fy.round() as usize);
-        let k = iy * nx + ix;
-        let d = match p.collision {
-            Collision::Nearest => (fx - ix as f64).powi(2) + (fy - iy as f64).powi(2),
-            Collision::Lowest => cloud.z[i],
-        };
-        if d < best_d[k] {
-            best_d[k] = d;
-            ihv[k] = -cloud.z[i];
+    match p.collision {
+        Collision::Nearest => {
+            let mut best_d = vec![f64::INFINITY; np];
+            for &i in &finite {
+                let fx = (cloud.x[i] - ox) / res;
+                let fy = (cloud.y[i] - oy) / res;
+                let (ix, iy) = (fx.round() as usize, fy.round() as usize);
+                let k = iy * nx + ix;
+                let d = (fx - ix as f64).powi(2) + (fy - iy as f64).powi(2);
+                if d < best_d[k] {
+                    best_d[k] = d;
+                    ihv[k] = -cloud.z[i];
+                }
+            }
+        }
+        Collision::Lowest => {
+            // The three lowest heights of each cell, ascending, and how many points it holds.
+            let mut low = vec![[f64::INFINITY; 3]; np];
+            let mut count = vec![0u32; np];
+            for &i in &finite {
+                let ix = ((cloud.x[i] - ox) / res).round() as usize;
+                let iy = ((cloud.y[i] - oy) / res).round() as usize;
+                let k = iy * nx + ix;
+                count[k] += 1;
+                let l = &mut low[k];
+                let z = cloud.z[i];
+                if z < l[2] {
+                    l[2] = z;
+                    if l[2] < l[1] {
+                        l.swap(1, 2);
+                        if l[1] < l[0] {
+                            l.swap(0, 1);
+                        }
+                    }
+                }
+            }
+            for k in 0..np {
+                if count[k] > 0 {
+                    ihv[k] = -low[k][if count[k] >= 10 { 2 } else { 0 }];
+                }
+            }
         }
     }
     fill_scanline(&mut ihv, nx, ny);
@@ -539,6 +569,36 @@ mod tests {
             "{agree} of {}",
             truth.len()
         );
+    }
+
+    /// Dense flat ground (a TLS/MLS cloud: 64 points a cloth cell) with a lone point 0.5 m
+    /// under it: the lowest-point collision keeps the cloth on the ground, so the ground around
+    /// stays ground and the stray point does not.
+    #[test]
+    fn a_lone_point_under_dense_ground_does_not_pull_the_cloth_down() {
+        let mut pts = Vec::new();
+        for i in 0..400 {
+            for j in 0..400 {
+                pts.push([
+                    i as f64 * 0.0625,
+                    j as f64 * 0.0625,
+                    0.002 * ((i * 13 + j * 7) % 5) as f64,
+                ]);
+            }
+        }
+        pts.push([12.5, 12.5, -0.5]);
+        let c = PointCloud::from_xyz(&pts);
+        let p = Csf {
+            class_threshold: 0.2,
+            collision: Collision::Lowest,
+            ..Csf::default()
+        };
+        let g = csf_ground(&c, &p).unwrap();
+        assert!(!g[pts.len() - 1], "the stray point is not ground");
+        let near_missed = (0..pts.len() - 1)
+            .filter(|&i| (pts[i][0] - 12.5).hypot(pts[i][1] - 12.5) < 2.0 && !g[i])
+            .count();
+        assert_eq!(near_missed, 0, "ground points near the stray one left out");
     }
 
     #[test]
