@@ -130,7 +130,7 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
     let nx = ((x1 - x0) / res).floor() as usize + 4;
     let ny = ((y1 - y0) / res).floor() as usize + 4;
     let np = nx * ny;
-    // Collision heights: the (inverted) height of the xy-nearest point.
+    // Collision heights (inverted): the xy-nearest point, or a low point of the cell.
     let mut ihv = vec![f64::NAN; np];
     match p.collision {
         Collision::Nearest => {
