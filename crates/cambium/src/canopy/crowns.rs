@@ -137,7 +137,7 @@ fn neighbours4(i: usize, nx: usize, ny: usize) -> impl Iterator<Item = usize> {
 }
 
 /// Orders cells by height, highest first, ties by index; f32 heights map to a sortable key.
-fn key(v: f32) -> u32 {
+pub(crate) fn key(v: f32) -> u32 {
     let b = v.to_bits();
     if b >> 31 == 1 {
         !b

@@ -155,24 +155,33 @@ impl HighestPoints {
         self.first_returns[k]
     }
 
-    /// The highest of the cells' highest points within `reach` of (x, y), by key.
-    pub fn highest_within(&self, x: f64, y: f64, reach: f64) -> Option<(f64, f64, f32, f64)> {
+    /// The cells (row-major index, centre) whose centres lie within `reach` of (x, y), and a
+    /// ring of cells beyond, so that every point within `reach` is in one of them.
+    pub fn cells_near(&self, x: f64, y: f64, reach: f64) -> impl Iterator<Item = (usize, [f64; 2])> + '_ {
         let g = &self.key;
         let span = (reach / g.res).ceil() as isize + 1;
         let c0 = ((x - g.x0) / g.res).floor() as isize;
         let r0 = ((g.y0 - y) / g.res).floor() as isize;
-        let mut best: Option<(f64, f64, f32, f64)> = None;
-        for r in (r0 - span).max(0)..=(r0 + span).min(g.ny as isize - 1) {
-            for c in (c0 - span).max(0)..=(c0 + span).min(g.nx as isize - 1) {
-                let Some(p) = self.point(r as usize * g.nx + c as usize) else {
-                    continue;
-                };
-                if (p.0 - x).hypot(p.1 - y) <= reach && best.is_none_or(|b| p.2 > b.2) {
-                    best = Some(p);
+        let rows = (r0 - span).max(0)..=(r0 + span).min(g.ny as isize - 1);
+        rows.flat_map(move |r| ((c0 - span).max(0)..=(c0 + span).min(g.nx as isize - 1)).map(move |c| (r, c)))
+            .map(move |(r, c)| {
+                let centre = [g.x0 + (c as f64 + 0.5) * g.res, g.y0 - (r as f64 + 0.5) * g.res];
+                (r as usize * g.nx + c as usize, centre)
+            })
+    }
+
+    /// The highest of the cells' highest points within `reach` of (x, y), by key.
+    pub fn highest_within(&self, x: f64, y: f64, reach: f64) -> Option<(f64, f64, f32, f64)> {
+        self.cells_near(x, y, reach)
+            .filter_map(|(k, _)| self.point(k))
+            .filter(|p| (p.0 - x).hypot(p.1 - y) <= reach)
+            .fold(None, |best: Option<(f64, f64, f32, f64)>, p| {
+                if best.is_none_or(|b| p.2 > b.2) {
+                    Some(p)
+                } else {
+                    best
                 }
-            }
-        }
-        best
+            })
     }
 }
 

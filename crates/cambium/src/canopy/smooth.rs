@@ -108,33 +108,22 @@ pub fn smooth(r: &Raster, how: &Smooth) -> Raster {
 /// on the path and the marker at its end; computed by a priority flood from the lowest marker
 /// values (Vincent 1993). Empty cells are walls.
 fn reconstruct_by_erosion(marker: &Raster, mask: &Raster) -> Raster {
+    use super::crowns::key;
     use std::cmp::Reverse;
     use std::collections::BinaryHeap;
-    #[derive(PartialEq)]
-    struct Key(f32);
-    impl Eq for Key {}
-    impl PartialOrd for Key {
-        fn partial_cmp(&self, o: &Key) -> Option<std::cmp::Ordering> {
-            Some(self.cmp(o))
-        }
-    }
-    impl Ord for Key {
-        fn cmp(&self, o: &Key) -> std::cmp::Ordering {
-            self.0.total_cmp(&o.0)
-        }
-    }
     let mut out = marker.clone();
     let (nx, ny) = (mask.nx, mask.ny);
     let mut heap = BinaryHeap::new();
     for i in 0..nx * ny {
         if mask.get(i % nx, i / nx).is_some() {
-            heap.push(Reverse((Key(out.data[i]), i)));
+            heap.push(Reverse((key(out.data[i]), i)));
         } else {
             out.data[i] = mask.nodata;
         }
     }
-    while let Some(Reverse((Key(v), i))) = heap.pop() {
-        if v > out.data[i] {
+    while let Some(Reverse((k, i))) = heap.pop() {
+        let v = out.data[i];
+        if k > key(v) {
             continue;
         }
         let (row, col) = (i / nx, i % nx);
@@ -159,7 +148,7 @@ fn reconstruct_by_erosion(marker: &Raster, mask: &Raster) -> Raster {
             let cand = v.max(m);
             if cand < out.data[j] {
                 out.data[j] = cand;
-                heap.push(Reverse((Key(cand), j)));
+                heap.push(Reverse((key(cand), j)));
             }
         }
     }

@@ -314,33 +314,26 @@ pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) ->
 /// Only geometry: returns from inside a porous crown lie deeper still, which this leaves out.
 pub fn apex_rise(grid: &super::highest::HighestPoints, x: f64, y: f64, top: f64) -> f64 {
     const R: f64 = 1.25;
-    let g = &grid.key;
-    let span = (R / g.res).ceil() as isize + 1;
-    let c0 = ((x - g.x0) / g.res).floor() as isize;
-    let r0 = ((g.y0 - y) / g.res).floor() as isize;
+    let res = grid.key.res;
     let mut sectors = [(f64::NEG_INFINITY, 0.0f64); 8];
     let (mut cells, mut hits) = (0usize, 0u64);
-    for r in (r0 - span).max(0)..=(r0 + span).min(g.ny as isize - 1) {
-        for c in (c0 - span).max(0)..=(c0 + span).min(g.nx as isize - 1) {
-            let k = r as usize * g.nx + c as usize;
-            let (cx, cy) = (g.x0 + (c as f64 + 0.5) * g.res, g.y0 - (r as f64 + 0.5) * g.res);
-            if (cx - x).hypot(cy - y) > R {
-                continue;
-            }
-            cells += 1;
-            hits += grid.first_returns(k) as u64;
-            let Some((px, py, key, _)) = grid.point(k) else {
-                continue;
-            };
-            let d = (px - x).hypot(py - y);
-            if !(0.5..=R).contains(&d) {
-                continue;
-            }
-            let a = (py - y).atan2(px - x) + std::f64::consts::PI;
-            let s = ((a / std::f64::consts::FRAC_PI_4) as usize).min(7);
-            if key as f64 > sectors[s].0 {
-                sectors[s] = (key as f64, d);
-            }
+    for (k, [cx, cy]) in grid.cells_near(x, y, R) {
+        if (cx - x).hypot(cy - y) > R {
+            continue;
+        }
+        cells += 1;
+        hits += grid.first_returns(k) as u64;
+        let Some((px, py, key, _)) = grid.point(k) else {
+            continue;
+        };
+        let d = (px - x).hypot(py - y);
+        if !(0.5..=R).contains(&d) {
+            continue;
+        }
+        let a = (py - y).atan2(px - x) + std::f64::consts::PI;
+        let s = ((a / std::f64::consts::FRAC_PI_4) as usize).min(7);
+        if key as f64 > sectors[s].0 {
+            sectors[s] = (key as f64, d);
         }
     }
     if hits == 0 {
@@ -348,8 +341,8 @@ pub fn apex_rise(grid: &super::highest::HighestPoints, x: f64, y: f64, top: f64)
     }
     // The highest return lies itself about `gap` from the apex, so a point d from it lies on
     // average d - gap lower on the cone, not d.
-    let gap = 1.0 / (2.0 * (hits as f64 / (cells as f64 * g.res * g.res)).sqrt());
-    let mut slopes: Vec<f64> = sectors
+    let gap = 1.0 / (2.0 * (hits as f64 / (cells as f64 * res * res)).sqrt());
+    let slopes: Vec<f64> = sectors
         .iter()
         .filter(|s| s.0.is_finite() && s.1 > 2.0 * gap)
         .map(|&(k, d)| ((top - k) / (d - gap)).clamp(0.0, 10.0))
@@ -357,14 +350,7 @@ pub fn apex_rise(grid: &super::highest::HighestPoints, x: f64, y: f64, top: f64)
     if slopes.len() < 5 {
         return 0.0;
     }
-    slopes.sort_by(f64::total_cmp);
-    let n = slopes.len();
-    let slope = if n % 2 == 1 {
-        slopes[n / 2]
-    } else {
-        0.5 * (slopes[n / 2 - 1] + slopes[n / 2])
-    };
-    slope * gap
+    crate::stems::curve::median(slopes) * gap
 }
 
 /// Empty cells take the mean of their filled neighbours, `passes` times (density gaps inside
