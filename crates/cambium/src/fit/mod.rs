@@ -7,7 +7,7 @@ pub mod passes;
 
 pub use circle::{fit_circle, fit_circle_sampled, Circle, CircleFit, Ransac};
 pub use ellipse::{fit_oval, Oval};
-pub use passes::{fit_circle_passes, passes_by_time};
+pub use passes::{fit_circle_passes, passes_by_time, PassMove};
 
 /// Why a fit has no answer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -93,11 +93,23 @@ pub fn passes_by_time(times: &[f64], gap: f64, max_len: f64, min_points: usize) 
     (pass, runs.len())
 }
 
-/// The shared radius and the centre of each pass (`pass[i]` < `n_passes` for every point),
-/// started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter about their
+/// A pass's centre, and how fast it moves (m/s) when drift is fitted as changing in time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PassMove {
+    pub centre: [f64; 2],
+    pub velocity: [f64; 2],
+}
+
+/// The shared radius and the centre (a [`PassMove`]) of each pass (`pass[i]` < `n_passes` for
+/// every point), started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter about their
 /// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). A pass's beams
 /// are taken to come from the mean direction of its points about the start; a pass that sees the
 /// stem all round (mean direction shorter than 0.3) is measured across the circle.
+///
+/// With `moving = Some((dt, rate_sd))` each pass's centre also moves at its own constant
+/// velocity: `dt` gives each point's time from its pass's mid time (s), `rate_sd` the spread of
+/// the velocities expected a priori (m/s). SLAM drift changes while a stem is in sight; a
+/// centre that moves follows it within a pass instead of smearing the pass's arc.
 pub fn fit_circle_passes(
     p: &[[f64; 2]],
     pass: &[usize],
@@ -105,7 +117,8 @@ pub fn fit_circle_passes(
     start: (f64, f64, f64),
     noise_sd: f64,
     drift_sd: f64,
-) -> Result<(f64, Vec<[f64; 2]>), FitError> {
+    moving: Option<(&[f64], f64)>,
+) -> Result<(f64, Vec<PassMove>), FitError> {
     if p.len() != pass.len() || pass.iter().any(|&k| k >= n_passes) || n_passes == 0 {
         return Err(FitError::Degenerate("pass labels do not match the points".into()));
     }
@@ -115,22 +128,37 @@ pub fn fit_circle_passes(
             need: 3 + n_passes,
         });
     }
+    if moving.is_some_and(|(dt, rate_sd)| {
+        dt.len() != p.len() || !(rate_sd > 0.0) || dt.iter().any(|t| !t.is_finite())
+    }) {
+        return Err(FitError::Degenerate("times do not match the points".into()));
+    }
     if !(noise_sd > 0.0 && drift_sd > 0.0) {
         return Err(FitError::Degenerate(
             "noise and drift scales must be positive".into(),
         ));
     }
-    // Parameters: centre (0, 1), radius (2), then δₖ at 3 + 2k, 4 + 2k. Work about the start.
+    // Parameters: centre (0, 1), radius (2), then per pass δₖ and, when moving, its velocity
+    // vₖ: from 3 + stride·k. Work about the start.
+    let stride = if moving.is_some() { 4 } else { 2 };
     let (x0, y0) = (start.0, start.1);
     let q: Vec<[f64; 2]> = p.iter().map(|v| [v[0] - x0, v[1] - y0]).collect();
-    let m = 3 + 2 * n_passes;
+    let dt = |i: usize| moving.map_or(0.0, |(dt, _)| dt[i]);
+    let m = 3 + stride * n_passes;
     let mut th = vec![0.0; m];
     th[2] = start.2;
     let w_prior = (noise_sd / drift_sd).powi(2);
+    let w_rate = moving.map_or(0.0, |(_, rate_sd)| (noise_sd / rate_sd).powi(2));
+    let prior = |i: usize| if (i - 3) % stride < 2 { w_prior } else { w_rate };
     let view = beam_directions(&q, pass, n_passes);
-    // Residual of point v of pass k, and its gradient in (centre, r, δₖ).
-    let residual = |th: &[f64], v: &[f64; 2], k: usize| -> (f64, [f64; 5]) {
-        let (dx, dy) = (v[0] - th[0] - th[3 + 2 * k], v[1] - th[1] - th[4 + 2 * k]);
+    // Residual of point v of pass k at time t, and its gradient in (centre, r, δₖ).
+    let residual = |th: &[f64], v: &[f64; 2], k: usize, t: f64| -> (f64, [f64; 5]) {
+        let b = 3 + stride * k;
+        let (mut dx, mut dy) = (v[0] - th[0] - th[b], v[1] - th[1] - th[b + 1]);
+        if stride == 4 {
+            dx -= th[b + 2] * t;
+            dy -= th[b + 3] * t;
+        }
         let r = th[2];
         let across = |scale: f64| {
             let rho = (dx * dx + dy * dy).sqrt().max(1e-12);
@@ -156,26 +184,31 @@ pub fn fit_circle_passes(
         let c: f64 = q
             .iter()
             .zip(pass)
-            .map(|(v, &k)| residual(th, v, k).0.powi(2))
+            .enumerate()
+            .map(|(i, (v, &k))| residual(th, v, k, dt(i)).0.powi(2))
             .sum();
-        c + w_prior * th[3..].iter().map(|d| d * d).sum::<f64>()
+        c + (3..m).map(|i| prior(i) * th[i] * th[i]).sum::<f64>()
     };
     let normal = |th: &[f64]| {
         let mut jtj = vec![0.0; m * m];
         let mut jte = vec![0.0; m];
-        for (v, &k) in q.iter().zip(pass) {
-            let (e, j) = residual(th, v, k);
-            let idx = [0, 1, 2, 3 + 2 * k, 4 + 2 * k];
-            for a in 0..5 {
-                jte[idx[a]] += j[a] * e;
-                for b in 0..5 {
-                    jtj[idx[a] * m + idx[b]] += j[a] * j[b];
+        for (i, (v, &k)) in q.iter().zip(pass).enumerate() {
+            let t = dt(i);
+            let (e, j) = residual(th, v, k, t);
+            let b = 3 + stride * k;
+            let idx = [0, 1, 2, b, b + 1, b + 2, b + 3];
+            let grad = [j[0], j[1], j[2], j[3], j[4], j[3] * t, j[4] * t];
+            let used = 3 + stride;
+            for a in 0..used {
+                jte[idx[a]] += grad[a] * e;
+                for c in 0..used {
+                    jtj[idx[a] * m + idx[c]] += grad[a] * grad[c];
                 }
             }
         }
         for i in 3..m {
-            jtj[i * m + i] += w_prior;
-            jte[i] += w_prior * th[i];
+            jtj[i * m + i] += prior(i);
+            jte[i] += prior(i) * th[i];
         }
         (jtj, jte)
     };
@@ -183,10 +216,20 @@ pub fn fit_circle_passes(
     if !(th[2] > 0.0) || !th.iter().all(|v| v.is_finite()) {
         return Err(FitError::Degenerate("the per-pass fit diverged".into()));
     }
-    let centres = (0..n_passes)
-        .map(|k| [x0 + th[0] + th[3 + 2 * k], y0 + th[1] + th[4 + 2 * k]])
+    let moves = (0..n_passes)
+        .map(|k| {
+            let b = 3 + stride * k;
+            PassMove {
+                centre: [x0 + th[0] + th[b], y0 + th[1] + th[b + 1]],
+                velocity: if stride == 4 {
+                    [th[b + 2], th[b + 3]]
+                } else {
+                    [0.0, 0.0]
+                },
+            }
+        })
         .collect();
-    Ok((th[2], centres))
+    Ok((th[2], moves))
 }
 
 /// Beams meeting the circle further than acos of this from its normal: range error replaced
@@ -222,6 +265,42 @@ mod tests {
             .collect()
     }
 
+    /// Two passes over a 15 cm stem, each 5 s long, whose drift moves 2 cm/s while it sees its
+    /// half of the stem (east half moving north, west half moving south): fixed offsets leave
+    /// each arc smeared and the radius wrong; moving centres take the smear out.
+    #[test]
+    fn centres_that_move_follow_drift_within_a_pass() {
+        let (r, n) = (0.15, 150);
+        let (mut p, mut pass, mut dt) = (vec![], vec![], vec![]);
+        for (k, (a0, v)) in [(-1.5f64, 0.02f64), (1.64, -0.02)].into_iter().enumerate() {
+            for i in 0..n {
+                let a = a0 + 3.0 * i as f64 / (n - 1) as f64;
+                // Time runs across the arc and back, so time and angle are not one thing.
+                let t = 2.5 * ((i as f64 * 0.7).sin());
+                let wobble = 0.002 * (i as f64 * 2.399).sin();
+                p.push([(r + wobble) * a.cos(), (r + wobble) * a.sin() + v * t]);
+                pass.push(k);
+                dt.push(t);
+            }
+        }
+        let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
+        let fit = |moving| fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, moving);
+        let (fixed, _) = fit(None).unwrap();
+        let (moving, m) = fit(Some((&dt, 0.01))).unwrap();
+        assert!((fixed - r).abs() > 0.003, "fixed offsets: {fixed}");
+        assert!((moving - r).abs() < 0.0015, "moving centres: {moving}");
+        assert!(
+            (m[0].velocity[1] - 0.02).abs() < 0.003 && (m[1].velocity[1] + 0.02).abs() < 0.003,
+            "{m:?}"
+        );
+        // Bad times are refused, not fitted.
+        assert!(fit(Some((&dt[..10], 0.01))).is_err());
+        let mut nan = dt.clone();
+        nan[3] = f64::NAN;
+        assert!(fit(Some((&nan, 0.01))).is_err());
+        assert!(fit(Some((&dt, 0.0))).is_err());
+    }
+
     #[test]
     fn two_passes_two_centimetres_apart_give_the_radius_that_one_circle_misses() {
         // A 15 cm stem: one pass sees the east half placed 2 cm east, the other the west half
@@ -231,7 +310,8 @@ mod tests {
         let pass: Vec<usize> = (0..240).map(|i| i / 120).collect();
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
         assert!(one.r > 0.16, "one circle through both arcs: {}", one.r);
-        let (r, c) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r, m) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, None).unwrap();
+        let c: Vec<[f64; 2]> = m.iter().map(|m| m.centre).collect();
         assert!((r - 0.15).abs() < 0.002, "{r}");
         assert!(
             (c[0][0] - 0.02).abs() < 0.003 && (c[1][0] + 0.02).abs() < 0.003,
@@ -243,13 +323,14 @@ mod tests {
     fn one_pass_is_the_geometric_circle_and_a_short_arc_cannot_drag_the_radius() {
         let mut p = arc([0.3, -0.2], 0.2, 0.0, 6.0, 200, 0.003);
         let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
-        let (r, _) = fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r, _) =
+            fit_circle_passes(&p, &vec![0; 200], 1, (one.x, one.y, one.r), 0.003, 0.05, None).unwrap();
         assert!((r - one.r).abs() < 1e-6, "{r} vs {}", one.r);
         // A second pass of 12 points over 20° of arc, 1 cm noisier: the radius stays.
         let extra = arc([0.3, -0.2], 0.2, 2.0, 0.35, 12, 0.01);
         p.extend(extra);
         let pass: Vec<usize> = (0..p.len()).map(|i| usize::from(i >= 200)).collect();
-        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05).unwrap();
+        let (r2, _) = fit_circle_passes(&p, &pass, 2, (one.x, one.y, one.r), 0.003, 0.05, None).unwrap();
         assert!((r2 - 0.2).abs() < 0.002, "{r2}");
     }
 
@@ -274,10 +355,10 @@ mod tests {
     #[test]
     fn bad_labels_and_too_few_points_are_errors() {
         let p = arc([0.0, 0.0], 0.1, 0.0, 3.0, 10, 0.0);
-        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05).is_err());
-        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05).is_err());
+        assert!(fit_circle_passes(&p, &[0; 9], 1, (0.0, 0.0, 0.1), 0.003, 0.05, None).is_err());
+        assert!(fit_circle_passes(&p, &[3; 10], 2, (0.0, 0.0, 0.1), 0.003, 0.05, None).is_err());
+        assert!(fit_circle_passes(&p[..4], &[0, 1, 2, 3], 4, (0.0, 0.0, 0.1), 0.003, 0.05, None).is_err());
+        assert!(fit_circle_passes(&p, &[0; 10], 1, (0.0, 0.0, 0.1), 0.0, 0.05, None).is_err());
     }
 
     #[test]
@@ -302,7 +383,7 @@ mod tests {
                 }
             }
             let one = fit_circle(&p, &CircleFit::Geometric).unwrap();
-            let (r, _) = fit_circle_passes(&p, &lab, n, (one.x, one.y, one.r), one.rmse, 0.05).unwrap();
+            let (r, _) = fit_circle_passes(&p, &lab, n, (one.x, one.y, one.r), one.rmse, 0.05, None).unwrap();
             r_mean += r / trials as f64;
             one_r += one.r / trials as f64;
         }

@@ -101,11 +101,21 @@ pub struct Inventory {
     #[serde(default = "default_pass_gap")]
     pub pass_gap_s: Option<f64>,
     /// Longest pass (s): a stem in sight for longer is split into parts this long, each with its
-    /// own offset, since SLAM drift changes over seconds; `None`: passes end only at time gaps.
-    /// Default 5 s: on the simulated MLS plots (drift up to 3 cm over 20–60 s) DBH RMSE 0.56 cm,
-    /// 0.70 with no parts; shorter parts leave less drift in but each sees less of the stem.
+    /// own offset (and drift rate, with `pass_velocity`), since SLAM drift changes over seconds;
+    /// `None`: passes end only at time gaps. Default 5 s: on the simulated MLS plots (drift up
+    /// to 3 cm and 0.1° over 40 s, a rotating head; seeds 11–15) DBH RMSE 0.42–0.50 cm (mean
+    /// 0.45), 2.5 s parts 0.37–0.53 (mean 0.45); with a fixed offset a part, 5 s 0.36–0.73
+    /// (mean 0.55), 2.5 s 0.33–0.57 (mean 0.47), no parts 0.70 on average: shorter parts leave
+    /// less drift in but each sees less of the stem.
     #[serde(default = "default_pass_max")]
     pub pass_max_s: Option<f64>,
+    /// Each pass's offset moves at its own velocity, fitted with it: for a moving scanner, whose
+    /// drift changes while a stem is in sight (default for MLS). Not for static scans: a
+    /// scanner turning past a stem sees its edges at different times, so a velocity there
+    /// shears the arc and reads as a change of radius (merged simulated TLS scans, seed 12:
+    /// DBH RMSE 1.21 → 1.41 cm with it).
+    #[serde(default)]
+    pub pass_velocity: bool,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
     /// `Platform::Tls`, the scans' positions are found where their stems' lit sides face
@@ -170,6 +180,7 @@ impl Inventory {
             hidden_base: true,
             pass_gap_s: default_pass_gap(),
             pass_max_s: default_pass_max(),
+            pass_velocity: false,
             scanners: None,
         }
     }
@@ -186,6 +197,7 @@ impl Inventory {
             // levels (on simulated MLS plots, seeds 11–15, every true stem on 25 or 26; a shrub
             // and a branch taken for stems on 5 and 8): a third of them, as if hidden up to 2.2 m.
             min_curve: (9, 0.8),
+            pass_velocity: true,
             ..Inventory::tls()
         }
     }
