@@ -249,7 +249,13 @@ pub fn stem_curve(
         return None;
     }
     let mut note = String::new();
-    let upper: Vec<&Slice> = slices.iter().filter(|s| s.h >= 0.8 && s.h <= 2.6).collect();
+    let stray = silhouettes_astray(&slices, SILHOUETTE_TOL);
+    let upper: Vec<&Slice> = slices
+        .iter()
+        .zip(&stray)
+        .filter(|(s, &x)| s.h >= 0.8 && s.h <= 2.6 && !x)
+        .map(|(s, _)| s)
+        .collect();
     let use_slices: Vec<&Slice> = if upper.len() >= 3 {
         upper
     } else {
@@ -467,6 +473,31 @@ const PASS_DRIFT_SD: f64 = 0.05;
 /// seconds.
 const PASS_DRIFT_RATE_SD: f64 = 0.01;
 
+/// How far a slice's calliper reading may stray from its stem's silhouette-to-curvature ratio
+/// (fraction). On simulated single scans (seeds 11–17) a stem's readings stray from their
+/// median ratio by 1.3 % in the median stem (2.2 % at the 90th percentile); with 8 % DBH RMSE
+/// 1.34 → 1.31 cm (5 % gave the same), seed 11 1.63 → 1.42, where a shrub widened a 40 cm
+/// stem's slices below 1.2 m by 16 %.
+const SILHOUETTE_TOL: f64 = 0.08;
+
+/// Per slice: whether its calliper reading disagrees with the stem's other slices. Along one
+/// stem the silhouette's width and the visible arc's curvature keep one ratio (the section's
+/// shape and the viewing direction hardly change over a metre or two); a shrub or a branch
+/// beside an edge widens the silhouette of the slices it reaches, not the circle fitted to the
+/// arc's inliers. Needs five calliper readings; a slice astray is left out of the DBH's line.
+fn silhouettes_astray(slices: &[Slice], tol: f64) -> Vec<bool> {
+    let ratio = |s: &Slice| s.d / (2.0 * s.r);
+    let read: Vec<f64> = slices.iter().filter(|s| s.calliper).map(ratio).collect();
+    if read.len() < 5 || tol <= 0.0 {
+        return vec![false; slices.len()];
+    }
+    let m = median(read);
+    slices
+        .iter()
+        .map(|s| s.calliper && (ratio(s) / m - 1.0).abs() > tol)
+        .collect()
+}
+
 /// The stem's width across the line of sight of a one-sided view (a calliper reading), when the
 /// slice shows both edges of the silhouette; `None` otherwise.
 ///
@@ -638,6 +669,43 @@ mod tests {
             t += spacing;
         }
         out
+    }
+
+    /// An oval stem's readings keep one ratio to their circles (here 0.96, slightly off round);
+    /// three slices a shrub widened by 15 % stray from it, and so does none of the rest.
+    #[test]
+    fn silhouettes_widened_by_a_shrub_are_astray() {
+        let slice = |h: f64, r: f64, d: f64, calliper: bool| Slice {
+            h,
+            x: 0.0,
+            y: 0.0,
+            r,
+            d,
+            calliper,
+            rmse: 0.002,
+            arc: 0.4,
+            csd: 1.0,
+            inliers: vec![],
+        };
+        let mut slices: Vec<Slice> = (0..12)
+            .map(|k| {
+                let r = 0.2 - 0.002 * k as f64;
+                let wobble = 1.0 + 0.01 * (k as f64 * 1.7).sin();
+                slice(0.8 + 0.1 * k as f64, r, 2.0 * r * 0.96 * wobble, true)
+            })
+            .collect();
+        for s in &mut slices[..3] {
+            s.d *= 1.15;
+        }
+        let astray = silhouettes_astray(&slices, SILHOUETTE_TOL);
+        assert_eq!(astray, (0..12).map(|k| k < 3).collect::<Vec<_>>());
+        // Circles (no calliper) are never astray, and four readings are too few to judge.
+        slices[5].calliper = false;
+        slices[5].d = 1.3 * slices[5].r;
+        assert!(!silhouettes_astray(&slices, SILHOUETTE_TOL)[5]);
+        assert!(silhouettes_astray(&slices[..4], SILHOUETTE_TOL)
+            .iter()
+            .all(|a| !a));
     }
 
     #[test]
