@@ -6,7 +6,8 @@
 //! diameters measured to millimetres). Here the passes share the radius but each has its own
 //! centre c + δₖ, with a Gaussian prior δₖ ~ N(0, σ_d²) so that a pass that sees only a short arc
 //! cannot drag the radius: minimise Σᵢ eᵢ² / σₙ² + Σₖ |δₖ|² / σ_d² by Levenberg–Marquardt from
-//! the single circle.
+//! the single circle. Optionally each centre also moves, c + δₖ + vₖ tᵢ with vₖ ~ N(0, σ_v²):
+//! drift changes while a moving scanner has the stem in sight.
 //!
 //! The residual eᵢ is the range error: the distance along the pass's beams from the point to the
 //! circle. Range noise lies along the beams, and a pass sees its side of the stem from about one
@@ -101,10 +102,10 @@ pub struct PassMove {
 }
 
 /// The shared radius and the centre (a [`PassMove`]) of each pass (`pass[i]` < `n_passes` for
-/// every point), started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter about their
-/// circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). A pass's beams
-/// are taken to come from the mean direction of its points about the start; a pass that sees the
-/// stem all round (mean direction shorter than 0.3) is measured across the circle.
+/// every point), started from the circle `start` = (x, y, r). `noise_sd` is the points' scatter
+/// about their circle (m), `drift_sd` the spread of the passes' centres expected a priori (m). A
+/// pass's beams are taken to come from the mean direction of its points about the start; a pass
+/// that sees the stem all round (mean direction shorter than 0.3) is measured across the circle.
 ///
 /// With `moving = Some((dt, rate_sd))` each pass's centre also moves at its own constant
 /// velocity: `dt` gives each point's time from its pass's mid time (s), `rate_sd` the spread of

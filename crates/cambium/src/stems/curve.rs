@@ -327,9 +327,9 @@ pub fn stem_curve(
 /// When the points carry GPS times, the stem's inliers are split into passes (time gaps of more
 /// than `pass_gap_s`, and parts of at most `pass_max_s`: drift changes while a stem stays in
 /// sight). In each slice seen by two passes or more, one radius with a centre per pass (moving
-/// at the pass's own velocity, with `pass_velocity`) is fitted (`fit_circle_passes`), and each pass's offset
-/// and velocity relative to the slice's circle are the medians of those over the slices — drift
-/// moves a pass's whole stem, not one slice. Each slice's points, moved back by their pass's
+/// at the pass's own velocity, with `pass_velocity`) is fitted (`fit_circle_passes`), and each
+/// pass's offset and velocity relative to the slice's circle are the medians of those over the
+/// slices — drift moves a pass's whole stem, not one slice. Each slice's points, moved back by their pass's
 /// offset at their time, then take an ordinary circle (or oval): the same freedom as before, so
 /// no extra noise bias, but no smear between or within passes either. On the simulated MLS
 /// plots (seeds 11–15) the velocities took DBH RMSE from 0.36–0.73 cm (mean 0.55) to 0.42–0.50
