@@ -357,7 +357,6 @@ fn correct_pass_drift(
     if !(2..=MAX_PASSES).contains(&n_passes) {
         return;
     }
-    let pass_of = |i: usize| labels[all.binary_search(&i).expect("an inlier of a slice")];
     // Each point's time from its pass's mean time: the pass's drift moves along it.
     let mut mid = vec![(0.0, 0usize); n_passes];
     for (&k, &ti) in labels.iter().zip(&t) {
@@ -365,14 +364,18 @@ fn correct_pass_drift(
         mid[k].1 += 1;
     }
     let mid: Vec<f64> = mid.iter().map(|&(s, n)| s / n.max(1) as f64).collect();
-    let dt_of = |i: usize| times[i] - mid[pass_of(i)];
+    // An inlier's pass and its time from that pass's mean time.
+    let pass_and_time = |i: usize| {
+        let j = all.binary_search(&i).expect("an inlier of a slice");
+        (labels[j], t[j] - mid[labels[j]])
+    };
     let uv = axis.basis();
     let plane =
         |i: usize, h: f64| axis.in_plane(uv, [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]], h);
     // Offsets of each pass in each slice that two passes or more see with 8 points or more.
     let mut offsets: Vec<Vec<[f64; 4]>> = vec![Vec::new(); n_passes];
     for s in slices.iter() {
-        let lab: Vec<usize> = s.inliers.iter().map(|&i| pass_of(i)).collect();
+        let (lab, dt): (Vec<usize>, Vec<f64>) = s.inliers.iter().map(|&i| pass_and_time(i)).unzip();
         let mut count = vec![0usize; n_passes];
         for &k in &lab {
             count[k] += 1;
@@ -384,7 +387,6 @@ fn correct_pass_drift(
         let Ok(one) = fit_circle(&pts, &CircleFit::Geometric) else {
             continue;
         };
-        let dt: Vec<f64> = s.inliers.iter().map(|&i| dt_of(i)).collect();
         let Ok((_, moves)) = fit_circle_passes(
             &pts,
             &lab,
@@ -423,7 +425,8 @@ fn correct_pass_drift(
             .inliers
             .iter()
             .map(|&i| {
-                let (q, d, t) = (plane(i, s.h), shift[pass_of(i)], dt_of(i));
+                let (q, (k, t)) = (plane(i, s.h), pass_and_time(i));
+                let d = shift[k];
                 [q[0] - d[0] - d[2] * t, q[1] - d[1] - d[3] * t]
             })
             .collect();
