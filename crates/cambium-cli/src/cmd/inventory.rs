@@ -62,8 +62,9 @@ pub struct Args {
     /// own drift (SLAM drift changes over seconds). 0: passes end only at time gaps.
     #[arg(long, default_value_t = 5.0)]
     pub pass_max: f64,
-    /// Measure every slice by a circle, also those that wrap round the stem (by default those
-    /// whose arc covers 60 % of it or more take an oval's tape diameter).
+    /// Measure every slice by a circle (by default a slice whose arc covers a quarter of the
+    /// stem or more takes the tape diameter of an oval, its ovality held by a prior of a few
+    /// per cent, so that a short arc keeps near the circle).
     #[arg(long)]
     pub no_oval: bool,
     /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top

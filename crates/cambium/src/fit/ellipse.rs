@@ -11,13 +11,21 @@
 //! well-posed there. What it measures is the tape diameter, the section's perimeter over π.
 //!
 //! The harmonics are only determined by an arc that wraps well around the stem: on a half arc
-//! they trade off against the radius and the centre. Callers fit this where the circle's arc
-//! coverage is high (`stems` uses 0.6) and keep the circle otherwise.
+//! they trade off against the radius and the centre. Free, they suit a wide arc; with a prior
+//! on them ([`fit_oval_with_prior`], [`STEM_HARMONIC_SD`]) the fit takes what an arc shows of
+//! the oval and stays near the circle where it shows nothing, so `stems` uses it from a quarter
+//! of the stem up.
 
 use super::circle::Circle;
 use super::lm::levenberg_marquardt;
 use super::FitError;
 use std::f64::consts::TAU;
+
+/// Prior sd of each second harmonic of a stem's radius, as a fraction of the radius: stems are
+/// oval by a few per cent (a/b of 1.05–1.15 is common, an rms a/b of about 1.07 for an
+/// ellipse turned any way gives 0.025). Used with [`fit_oval_with_prior`], it lets a short
+/// arc keep the circle's answer and a wide one measure the oval.
+pub const STEM_HARMONIC_SD: f64 = 0.025;
 
 /// An oval section: centre, mean radius and the second harmonic of the radius (m).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -65,6 +73,18 @@ impl Oval {
 /// Errors when there are fewer than 8 points, a coordinate is not finite, or the fit runs away
 /// (a harmonic of more than half the radius: not a stem section).
 pub fn fit_oval(points: &[[f64; 2]], start: &Circle) -> Result<Oval, FitError> {
+    fit_oval_with_prior(points, start, None)
+}
+
+/// [`fit_oval`] with a Gaussian prior on the harmonics: `prior` = (sd of each of c and s, sd of
+/// the points' radial noise), both in metres. The harmonics then take what the arc shows of the
+/// oval and fall back to the circle where the arc cannot tell (a short one-sided arc); `None`
+/// leaves them free.
+pub fn fit_oval_with_prior(
+    points: &[[f64; 2]],
+    start: &Circle,
+    prior: Option<(f64, f64)>,
+) -> Result<Oval, FitError> {
     if points.len() < 8 {
         return Err(FitError::TooFewPoints {
             got: points.len(),
@@ -77,9 +97,16 @@ pub fn fit_oval(points: &[[f64; 2]], start: &Circle) -> Result<Oval, FitError> {
     // Work about the start's centre: small numbers, well-conditioned sums.
     let (ox, oy) = (start.x, start.y);
     let pts: Vec<[f64; 2]> = points.iter().map(|q| [q[0] - ox, q[1] - oy]).collect();
-    let cost = |v: &[f64]| pts.iter().map(|q| residual(q, v).0.powi(2)).sum::<f64>();
+    // The prior as two more residuals, w·c and w·s, in the points' units.
+    let w2 = prior.map_or(0.0, |(h, noise)| (noise / h).powi(2));
+    let data_cost = |v: &[f64]| pts.iter().map(|q| residual(q, v).0.powi(2)).sum::<f64>();
+    let cost = |v: &[f64]| data_cost(v) + w2 * (v[3] * v[3] + v[4] * v[4]);
     let normal = |v: &[f64]| {
         let (mut jtj, mut jte) = (vec![0.0; 25], vec![0.0; 5]);
+        for (a, k) in [(3, 18), (4, 24)] {
+            jtj[k] += w2;
+            jte[a] += w2 * v[a];
+        }
         for q in &pts {
             let (e, j) = residual(q, v);
             for a in 0..5 {
@@ -92,7 +119,7 @@ pub fn fit_oval(points: &[[f64; 2]], start: &Circle) -> Result<Oval, FitError> {
         (jtj, jte)
     };
     let v = levenberg_marquardt(vec![0.0, 0.0, start.r, 0.0, 0.0], 100, 1e-14, cost, normal);
-    let c = cost(&v);
+    let c = data_cost(&v);
     let oval = Oval {
         x: v[0] + ox,
         y: v[1] + oy,
@@ -232,6 +259,44 @@ mod tests {
             o.tape_diameter()
         );
         assert!((oa - a).abs() < 2e-3 && (ob - b).abs() < 2e-3, "{oa} {ob}");
+    }
+
+    #[test]
+    fn a_prior_on_the_harmonics_keeps_short_arcs_near_the_circle_and_wide_ones_free() {
+        // Ovals of a/b up to 1.12 in any orientation, 30 cm tape diameter, 3 mm noise, seen on
+        // a 110° one-sided arc (a single scan) and on a 300° arc.
+        let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+        let (mut circle_err, mut free_err, mut prior_err) = (vec![], vec![], vec![]);
+        let mut rng = Stream::new(7);
+        for seed in 0..40 {
+            let e = 1.0 + 0.12 * rng.uniform();
+            let b = 0.15 / (1.0 + 1.0 / e) * 2.0 / e;
+            let a = e * b;
+            let truth = ellipse_tape(a, b);
+            let turn = TAU * rng.uniform();
+            let p = ellipse_arc([0.0, 0.0], a, b, turn, 1.0, 110f64.to_radians(), 150, 0.003, seed);
+            let circle = fit_circle(&p, &CircleFit::Geometric).unwrap();
+            circle_err.push(circle.diameter() - truth);
+            if let Ok(o) = fit_oval(&p, &circle) {
+                free_err.push(o.tape_diameter() - truth);
+            }
+            let prior = Some((STEM_HARMONIC_SD * circle.r, 0.003));
+            let o = fit_oval_with_prior(&p, &circle, prior).unwrap();
+            prior_err.push(o.tape_diameter() - truth);
+            assert!(o.c.hypot(o.s) < 0.1 * o.r, "{o:?}");
+        }
+        let (c, f, pr) = (rms(&circle_err), rms(&free_err), rms(&prior_err));
+        assert!(pr < 0.9 * c, "prior {pr} vs circle {c}");
+        assert!(pr < 0.9 * f, "prior {pr} vs free oval {f}");
+        eprintln!("110° arcs, tape diameter RMSE: circle {c:.4}, free oval {f:.4}, with the prior {pr:.4} m");
+        // A wide arc shows the oval: the prior hardly moves the free fit.
+        let (a, b) = (0.1571, 0.1428);
+        let p = ellipse_arc([0.0, 0.0], a, b, 0.3, 2.3, 300f64.to_radians(), 400, 0.003, 3);
+        let circle = fit_circle(&p, &CircleFit::Geometric).unwrap();
+        let free = fit_oval(&p, &circle).unwrap();
+        let o = fit_oval_with_prior(&p, &circle, Some((STEM_HARMONIC_SD * circle.r, 0.003))).unwrap();
+        assert!((o.tape_diameter() - free.tape_diameter()).abs() < 5e-4);
+        assert!((o.tape_diameter() - ellipse_tape(a, b)).abs() < 1e-3);
     }
 
     #[test]

@@ -6,7 +6,7 @@ mod lm;
 pub mod passes;
 
 pub use circle::{fit_circle, fit_circle_sampled, Circle, CircleFit, Ransac};
-pub use ellipse::{fit_oval, Oval};
+pub use ellipse::{fit_oval, fit_oval_with_prior, Oval, STEM_HARMONIC_SD};
 pub use passes::{fit_circle_passes, passes_by_time, PassMove};
 
 /// Why a fit has no answer.

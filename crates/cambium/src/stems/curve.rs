@@ -7,7 +7,8 @@ use super::detect::Candidate;
 use super::{push_note, Inventory};
 use crate::cloud::PointCloud;
 use crate::fit::{
-    fit_circle, fit_circle_passes, fit_circle_sampled, fit_oval, passes_by_time, Circle, CircleFit, Ransac,
+    fit_circle, fit_circle_passes, fit_circle_sampled, fit_oval_with_prior, passes_by_time, Circle,
+    CircleFit, Ransac, STEM_HARMONIC_SD,
 };
 use crate::index::KdTree;
 
@@ -443,8 +444,9 @@ fn correct_pass_drift(
 const MAX_PASSES: usize = 64;
 
 /// A slice's diameter from its circle: the tape diameter of an oval fitted to the points near
-/// the circle when the circle wraps far enough round the stem (`Inventory::oval_min_arc`) and
-/// the oval stays close to it, the circle's diameter otherwise.
+/// the circle, its harmonics held by the stems' prior ([`STEM_HARMONIC_SD`]), when the circle
+/// wraps far enough round the stem (`Inventory::oval_min_arc`) and the oval stays close to it;
+/// the circle's diameter otherwise.
 fn section_diameter(pts: &[[f64; 2]], circle: &Circle, p: &Inventory) -> f64 {
     let d = 2.0 * circle.r;
     let Some(min_arc) = p.oval_min_arc else {
@@ -461,7 +463,9 @@ fn section_diameter(pts: &[[f64; 2]], circle: &Circle, p: &Inventory) -> f64 {
         .filter(|q| ((q[0] - circle.x).hypot(q[1] - circle.y) - circle.r).abs() <= band)
         .copied()
         .collect();
-    match fit_oval(&near, circle) {
+    // The circle's residuals stand for the points' noise (at least a millimetre).
+    let prior = (STEM_HARMONIC_SD * circle.r, circle.rmse.max(1e-3));
+    match fit_oval_with_prior(&near, circle, Some(prior)) {
         Ok(o) if (o.tape_diameter() - d).abs() <= 0.1 * d && o.rmse <= circle.rmse.max(1e-4) * 1.5 => {
             o.tape_diameter()
         }

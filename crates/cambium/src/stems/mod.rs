@@ -84,8 +84,11 @@ pub struct Inventory {
     #[serde(default)]
     pub caliper: bool,
     /// Slices whose circle wraps at least this share of the stem (arc coverage) are measured by
-    /// an oval (`fit::fit_oval`: the radius to its second harmonic), whose tape diameter a
-    /// partial arc of an oval stem does not bias as it does a circle's; `None`: circles only.
+    /// an oval (`fit::fit_oval_with_prior`: the radius to its second harmonic, held by a prior
+    /// of a few per cent), whose tape diameter a partial arc of an oval stem does not bias as
+    /// it does a circle's; `None`: circles only. Default 0.25: on simulated single TLS scans
+    /// (seeds 11–17) DBH RMSE 1.31 → 1.20 cm against free ovals from 0.6, 1.22 from 0.15;
+    /// seeds 18–22, not used in choosing it, 1.42 → 1.13 cm.
     #[serde(default = "default_oval_min_arc")]
     pub oval_min_arc: Option<f64>,
     /// Look again for stems hidden at breast height but seen higher up (occluded by shrubs or
@@ -140,7 +143,7 @@ fn default_min_curve() -> (usize, f64) {
 }
 
 fn default_oval_min_arc() -> Option<f64> {
-    Some(0.6)
+    Some(0.25)
 }
 
 fn default_pass_max() -> Option<f64> {
