@@ -262,7 +262,7 @@ mod tests {
     }
 
     #[test]
-    fn a_prior_on_the_harmonics_keeps_short_arcs_near_the_circle_and_wide_ones_free() {
+    fn a_prior_on_the_harmonics_helps_short_arcs_and_leaves_wide_ones_free() {
         // Ovals of a/b up to 1.12 in any orientation, 30 cm tape diameter, 3 mm noise, seen on
         // a 110° one-sided arc (a single scan) and on a 300° arc.
         let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
@@ -270,7 +270,7 @@ mod tests {
         let mut rng = Stream::new(7);
         for seed in 0..40 {
             let e = 1.0 + 0.12 * rng.uniform();
-            let b = 0.15 / (1.0 + 1.0 / e) * 2.0 / e;
+            let b = 0.3 / (1.0 + e);
             let a = e * b;
             let truth = ellipse_tape(a, b);
             let turn = TAU * rng.uniform();

@@ -87,8 +87,8 @@ pub struct Inventory {
     /// an oval (`fit::fit_oval_with_prior`: the radius to its second harmonic, held by a prior
     /// of a few per cent), whose tape diameter a partial arc of an oval stem does not bias as
     /// it does a circle's; `None`: circles only. Default 0.25: on simulated single TLS scans
-    /// (seeds 11–17) DBH RMSE 1.31 → 1.20 cm against free ovals from 0.6, 1.22 from 0.15;
-    /// seeds 18–22, not used in choosing it, 1.42 → 1.13 cm.
+    /// (seeds 11–17) DBH RMSE 1.20 cm (1.31 with free ovals from 0.6, 1.24 from 0.35, 1.22
+    /// with the prior from 0.15); seeds 18–22, not used in choosing it, 1.42 → 1.13 cm.
     #[serde(default = "default_oval_min_arc")]
     pub oval_min_arc: Option<f64>,
     /// Look again for stems hidden at breast height but seen higher up (occluded by shrubs or
