@@ -103,8 +103,8 @@ pub fn fit_oval_with_prior(
     let cost = |v: &[f64]| data_cost(v) + w2 * (v[3] * v[3] + v[4] * v[4]);
     let normal = |v: &[f64]| {
         let (mut jtj, mut jte) = (vec![0.0; 25], vec![0.0; 5]);
-        for (a, k) in [(3, 18), (4, 24)] {
-            jtj[k] += w2;
+        for a in [3, 4] {
+            jtj[a * 5 + a] += w2;
             jte[a] += w2 * v[a];
         }
         for q in &pts {
