@@ -94,6 +94,11 @@ pub fn fit_oval_with_prior(
     if points.iter().any(|q| !q[0].is_finite() || !q[1].is_finite()) {
         return Err(FitError::NonFinite);
     }
+    if prior.is_some_and(|(h, noise)| !(h > 0.0 && h.is_finite() && noise > 0.0 && noise.is_finite())) {
+        return Err(FitError::Degenerate(
+            "the harmonics' prior and the noise must be positive and finite".into(),
+        ));
+    }
     // Work about the start's centre: small numbers, well-conditioned sums.
     let (ox, oy) = (start.x, start.y);
     let pts: Vec<[f64; 2]> = points.iter().map(|q| [q[0] - ox, q[1] - oy]).collect();
@@ -307,7 +312,19 @@ mod tests {
             fit_oval(&p, &circle),
             Err(FitError::TooFewPoints { got: 7, need: 8 })
         ));
-        let mut p = ellipse_arc([0.0, 0.0], 0.2, 0.2, 0.0, 0.0, TAU, 20, 0.0, 1);
+        let good = ellipse_arc([0.0, 0.0], 0.2, 0.2, 0.0, 0.0, TAU, 20, 0.0, 1);
+        for bad in [
+            (0.0, 0.003),
+            (0.005, 0.0),
+            (f64::NAN, 0.003),
+            (0.005, f64::INFINITY),
+        ] {
+            assert!(matches!(
+                fit_oval_with_prior(&good, &circle, Some(bad)),
+                Err(FitError::Degenerate(_))
+            ));
+        }
+        let mut p = good;
         p[3][1] = f64::NAN;
         assert!(matches!(fit_oval(&p, &circle), Err(FitError::NonFinite)));
     }
