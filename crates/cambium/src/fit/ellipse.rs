@@ -161,14 +161,14 @@ fn residual(q: &[f64; 2], v: &[f64]) -> (f64, [f64; 5]) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
-    use crate::fit::{fit_circle, CircleFit};
+    use crate::fit::{ellipse_tape, fit_circle, CircleFit};
     use crate::rng::Stream;
 
     /// Points on an ellipse (semi-axes a, b, turned by theta, centred at c) between polar angles
     /// `from` and `from + span`, with Gaussian radial noise.
-    fn ellipse_arc(
+    pub(in crate::fit) fn ellipse_arc(
         c: [f64; 2],
         a: f64,
         b: f64,
@@ -195,12 +195,6 @@ mod tests {
                 [c[0] + rho * phi.cos(), c[1] + rho * phi.sin()]
             })
             .collect()
-    }
-
-    fn ellipse_tape(a: f64, b: f64) -> f64 {
-        // Ramanujan's second approximation of the perimeter, over π.
-        let h = ((a - b) / (a + b)).powi(2);
-        (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()))
     }
 
     #[test]

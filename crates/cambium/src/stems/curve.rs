@@ -7,8 +7,8 @@ use super::detect::Candidate;
 use super::{push_note, Inventory};
 use crate::cloud::PointCloud;
 use crate::fit::{
-    fit_circle, fit_circle_passes, fit_circle_sampled, fit_oval_with_prior, passes_by_time, Circle,
-    CircleFit, Ransac, STEM_HARMONIC_SD,
+    fit_circle, fit_circle_passes, fit_circle_sampled, fit_ellipses_sharing_shape, passes_by_time, Circle,
+    CircleFit, Ellipse, Ransac, Section, STEM_HARMONIC_SD,
 };
 use crate::index::KdTree;
 
@@ -51,6 +51,9 @@ struct Slice {
     arc: f64,
     csd: f64,
     inliers: Vec<usize>,
+    /// The points in the cross-section plane and their circle, kept from the last axis pass
+    /// until the stem's ellipses are fitted.
+    section: Option<(Vec<[f64; 2]>, Circle)>,
 }
 
 /// Axis: position at height h above ground is (x0 + bx (h - 1.3), y0 + by (h - 1.3)).
@@ -185,14 +188,10 @@ pub fn stem_curve(
                 .caliper
                 .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
                 .flatten();
-            // Only the last axis pass's slices are kept: the oval is fitted there alone.
-            let d = calliper.unwrap_or_else(|| {
-                if pass == 2 {
-                    section_diameter(&pts, &circle, p)
-                } else {
-                    2.0 * circle.r
-                }
-            });
+            // Only the last axis pass's slices are kept: the ellipses are fitted there alone,
+            // once the stem's slices are known.
+            let d = calliper.unwrap_or(2.0 * circle.r);
+            let section = (pass == 2 && calliper.is_none()).then_some((pts, circle));
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -207,6 +206,7 @@ pub fn stem_curve(
                 arc: circle.arc_coverage,
                 csd: circle.circular_sd,
                 inliers,
+                section,
             });
         }
         if slices.len() < p.min_curve.0.min(3) {
@@ -227,6 +227,16 @@ pub fn stem_curve(
             return None;
         }
         r0 = med_r;
+        if pass == 2 {
+            let (which, sections): (Vec<usize>, Vec<_>) = slices
+                .iter_mut()
+                .enumerate()
+                .filter_map(|(k, s)| s.section.take().map(|sec| (k, sec)))
+                .unzip();
+            for (k, d) in which.into_iter().zip(section_diameters(&sections, p)) {
+                slices[k].d = d;
+            }
+        }
         let hs: Vec<f64> = slices.iter().map(|s| s.h - 1.3).collect();
         let (x0, bx, _) = robust_line(&hs, &slices.iter().map(|s| s.x).collect::<Vec<_>>());
         let (y0, by, _) = robust_line(&hs, &slices.iter().map(|s| s.y).collect::<Vec<_>>());
@@ -421,7 +431,8 @@ fn correct_pass_drift(
     if shift.iter().all(|d| d.iter().all(|&v| v == 0.0)) {
         return;
     }
-    for s in slices.iter_mut().filter(|s| !s.calliper) {
+    let mut refitted: Vec<(usize, (Vec<[f64; 2]>, Circle))> = Vec::new();
+    for (k, s) in slices.iter().enumerate().filter(|(_, s)| !s.calliper) {
         let pts: Vec<[f64; 2]> = s
             .inliers
             .iter()
@@ -434,43 +445,68 @@ fn correct_pass_drift(
         if let Ok(c) = fit_circle(&pts, &CircleFit::Geometric) {
             // A refit far from the slice's circle has found something else.
             if (c.r - s.r).abs() <= 0.25 * s.r {
-                s.d = section_diameter(&pts, &c, p);
+                refitted.push((k, (pts, c)));
             }
         }
+    }
+    let (which, sections): (Vec<usize>, Vec<_>) = refitted.into_iter().unzip();
+    for (k, d) in which.into_iter().zip(section_diameters(&sections, p)) {
+        slices[k].d = d;
     }
 }
 
 /// Most passes over one stem whose offsets are estimated (a centre each, in a dense solve).
 const MAX_PASSES: usize = 64;
 
-/// A slice's diameter from its circle: the tape diameter of an oval fitted to the points near
-/// the circle, its harmonics held by the stems' prior ([`STEM_HARMONIC_SD`]), when the circle
-/// wraps far enough round the stem (`Inventory::oval_min_arc`) and the oval stays close to it;
-/// the circle's diameter otherwise.
-fn section_diameter(pts: &[[f64; 2]], circle: &Circle, p: &Inventory) -> f64 {
-    let d = 2.0 * circle.r;
+/// The slices' diameters from their circles: the tape diameters of ellipses that share the
+/// stem's shape ([`fit_ellipses_sharing_shape`], held by the stems' prior [`STEM_HARMONIC_SD`]),
+/// fitted to the points near the circles of the slices that wrap far enough round the stem
+/// (`Inventory::oval_min_arc`); a slice whose ellipse strays from its circle, or that wraps
+/// too little, keeps the circle's diameter. One slice's arc hardly shows the shape; the stem's
+/// slices together do, as a stem keeps its shape over the curve's metre or two.
+fn section_diameters(sections: &[(Vec<[f64; 2]>, Circle)], p: &Inventory) -> Vec<f64> {
+    let mut out: Vec<f64> = sections.iter().map(|(_, c)| 2.0 * c.r).collect();
     let Some(min_arc) = p.oval_min_arc else {
-        return d;
+        return out;
     };
-    if circle.arc_coverage < min_arc {
-        return d;
-    }
-    // The oval's points reach a little beyond the circle's inlier band: an oval's sides lie
-    // up to (a − b)/2 off its mean circle.
-    let band = p.fit_threshold + 0.08 * circle.r;
-    let near: Vec<[f64; 2]> = pts
-        .iter()
-        .filter(|q| ((q[0] - circle.x).hypot(q[1] - circle.y) - circle.r).abs() <= band)
-        .copied()
+    let wide: Vec<usize> = (0..sections.len())
+        .filter(|&k| sections[k].1.arc_coverage >= min_arc)
         .collect();
-    // The circle's residuals stand for the points' noise (at least a millimetre).
-    let prior = (STEM_HARMONIC_SD * circle.r, circle.rmse.max(1e-3));
-    match fit_oval_with_prior(&near, circle, Some(prior)) {
-        Ok(o) if (o.tape_diameter() - d).abs() <= 0.1 * d && o.rmse <= circle.rmse.max(1e-4) * 1.5 => {
-            o.tape_diameter()
+    // The ellipse's points reach a little beyond the circle's inlier band: its sides lie up
+    // to (a − b)/2 off its mean circle.
+    let near: Vec<Vec<[f64; 2]>> = wide
+        .iter()
+        .map(|&k| {
+            let (pts, c) = &sections[k];
+            let band = p.fit_threshold + 0.08 * c.r;
+            pts.iter()
+                .filter(|q| ((q[0] - c.x).hypot(q[1] - c.y) - c.r).abs() <= band)
+                .copied()
+                .collect()
+        })
+        .collect();
+    let accept = |o: &Ellipse, c: &Circle| {
+        let d = 2.0 * c.r;
+        (o.tape_diameter() - d).abs() <= 0.1 * d && o.rmse <= c.rmse.max(1e-4) * 1.5
+    };
+    // The circles' residuals stand for the points' noise (at least a millimetre).
+    let parts: Vec<Section> = wide
+        .iter()
+        .zip(&near)
+        .map(|(&k, pts)| Section {
+            points: pts,
+            start: &sections[k].1,
+            noise: sections[k].1.rmse.max(1e-3),
+        })
+        .collect();
+    if let Ok(fit) = fit_ellipses_sharing_shape(&parts, Some(STEM_HARMONIC_SD)) {
+        for (&k, o) in wide.iter().zip(&fit.ellipses) {
+            if let Some(o) = o.filter(|o| accept(o, &sections[k].1)) {
+                out[k] = o.tape_diameter();
+            }
         }
-        _ => d,
     }
+    out
 }
 
 /// Prior spread of the passes' centres (m): SLAM drift and registration errors of a few cm.
@@ -693,6 +729,7 @@ mod tests {
             arc: 0.4,
             csd: 1.0,
             inliers: vec![],
+            section: None,
         };
         let mut slices: Vec<Slice> = (0..12)
             .map(|k| {

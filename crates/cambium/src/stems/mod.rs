@@ -84,11 +84,13 @@ pub struct Inventory {
     #[serde(default)]
     pub caliper: bool,
     /// Slices whose circle wraps at least this share of the stem (arc coverage) are measured by
-    /// an oval (`fit::fit_oval_with_prior`: the radius to its second harmonic, held by a prior
-    /// of a few per cent), whose tape diameter a partial arc of an oval stem does not bias as
-    /// it does a circle's; `None`: circles only. Default 0.25: on simulated single TLS scans
-    /// (seeds 11–17) DBH RMSE 1.20 cm (1.31 with free ovals from 0.6, 1.24 from 0.35, 1.22
-    /// with the prior from 0.15); seeds 18–22, not used in choosing it, 1.42 → 1.13 cm.
+    /// ellipses that share the stem's shape (`fit::fit_ellipses_sharing_shape`: a centre and
+    /// size per slice, one ellipticity and orientation for the stem, held by a prior of a few
+    /// per cent), whose tape diameters a partial arc of an oval stem does not bias as it does a
+    /// circle's; `None`: circles only. Default 0.25: on simulated single TLS scans (seeds
+    /// 11–17) DBH RMSE 1.05 cm (1.20 with an oval per slice and the same prior, 1.31 with free
+    /// ovals from 0.6, 1.24 from 0.35); seeds 18–22, not used in choosing it, 1.07 (1.13 an
+    /// oval per slice, 1.42 circles from 0.6).
     #[serde(default = "default_oval_min_arc")]
     pub oval_min_arc: Option<f64>,
     /// Look again for stems hidden at breast height but seen higher up (occluded by shrubs or
