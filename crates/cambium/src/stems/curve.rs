@@ -458,6 +458,14 @@ fn correct_pass_drift(
 /// Most passes over one stem whose offsets are estimated (a centre each, in a dense solve).
 const MAX_PASSES: usize = 64;
 
+/// How far (a fraction of the circle's diameter) a slice's ellipse may put its tape diameter
+/// from its circle's. A circle fitted to the arc at the end of an ellipse's axis takes that
+/// end's curvature, b²/a or a²/b, off the mean radius by about 3(a − b)/(a + b): 21 % for an
+/// a/b of 1.15, the upper end of common stems. A gap wider than that is a bad fit. (0.1 before:
+/// on simulated single TLS scans, seeds 11–17, DBH RMSE 1.05 → 0.99 cm, a 43.6 cm stem seen
+/// at its long axis' end from −6.2 to −4.0 cm.)
+const MAX_ELLIPSE_GAP: f64 = 0.2;
+
 /// The slices' diameters from their circles: the tape diameters of ellipses that share the
 /// stem's shape ([`fit_ellipses_sharing_shape`], held by the stems' prior [`STEM_HARMONIC_SD`]),
 /// fitted to the points near the circles of the slices that wrap far enough round the stem
@@ -487,7 +495,7 @@ fn section_diameters(sections: &[(Vec<[f64; 2]>, Circle)], p: &Inventory) -> Vec
         .collect();
     let accept = |o: &Ellipse, c: &Circle| {
         let d = 2.0 * c.r;
-        (o.tape_diameter() - d).abs() <= 0.1 * d && o.rmse <= c.rmse.max(1e-4) * 1.5
+        (o.tape_diameter() - d).abs() <= MAX_ELLIPSE_GAP * d && o.rmse <= c.rmse.max(1e-4) * 1.5
     };
     // The circles' residuals stand for the points' noise (at least a millimetre).
     let parts: Vec<Section> = wide
@@ -786,5 +794,41 @@ mod tests {
             .filter(|q| q[0] < 0.09)
             .collect();
         assert!(caliper_diameter(&cut, [0.0, 0.0], 0.15).is_none());
+    }
+
+    #[test]
+    fn ellipses_measure_a_stem_seen_at_the_end_of_its_long_axis() {
+        // A stem of a/b 1.14 seen from +x, along its long axis: each slice's 120° arc has the
+        // curvature of the axis' end, b²/a, a circle's diameter 16 % under the tape's.
+        let (a, b) = (0.2131, 0.1869);
+        let tape = crate::fit::ellipse_tape(a, b);
+        let mut rng = crate::rng::Stream::new(7);
+        let sections: Vec<(Vec<[f64; 2]>, Circle)> = (0..20)
+            .map(|k| {
+                let c = [0.01 * (k as f64 * 0.7).sin(), 0.004 * k as f64];
+                let pts: Vec<[f64; 2]> = (0..150)
+                    .map(|i| {
+                        let t = (i as f64 / 149.0 - 0.5) * 120f64.to_radians();
+                        // Box–Muller: 2 mm of radial noise.
+                        let g = (-2.0 * rng.uniform().max(1e-12).ln()).sqrt()
+                            * (std::f64::consts::TAU * rng.uniform()).cos();
+                        let (x, y) = (a * t.cos(), b * t.sin());
+                        let s = 1.0 + 0.002 * g / x.hypot(y);
+                        [c[0] + x * s, c[1] + y * s]
+                    })
+                    .collect();
+                let circle = fit_circle(&pts, &CircleFit::Geometric).unwrap();
+                (pts, circle)
+            })
+            .collect();
+        let circles: Vec<f64> = sections.iter().map(|(_, c)| 2.0 * c.r).collect();
+        assert!(circles.iter().all(|d| (tape - d) / d > 0.12), "{circles:?}");
+        let ds = section_diameters(&sections, &Inventory::tls());
+        for (d, dc) in ds.iter().zip(&circles) {
+            assert!(
+                (d - tape).abs() < 0.5 * (dc - tape).abs(),
+                "{d} vs circle {dc}, tape {tape}"
+            );
+        }
     }
 }
