@@ -90,7 +90,8 @@ pub fn segment(
     }
     let map: FxHashMap<[i32; 3], u32> = keys.iter().enumerate().map(|(v, k)| (*k, v as u32)).collect();
     // Up each stem's axis: occupied voxels within reach of the axis seed the tree, until a gap
-    // of more than a metre.
+    // of more than 3 m. (A 1 m gap, meant to stop a covered tree's seeds short of the crown
+    // above it, did not help: simulated MLS plots, seeds 11–15, height RMSE 0.90 → 0.91 m.)
     for (t, a) in axes.iter().enumerate() {
         let reach = ((a.r + 0.5 * voxel) / voxel).ceil() as i32;
         let mut gap = 0.0;
