@@ -87,7 +87,7 @@ fn main() {
     };
     let mut params = params;
     if std::env::var("OVAL_ARC").is_ok() {
-        params.oval_min_arc = Some(env("OVAL_ARC", 0.25)).filter(|a| *a > 0.0);
+        params.oval_min_arc = Some(env("OVAL_ARC", 0.15)).filter(|a| *a > 0.0);
     }
     if std::env::var("PASS_MAX").is_ok() {
         params.pass_max_s = Some(env("PASS_MAX", 5.0)).filter(|g| *g > 0.0);

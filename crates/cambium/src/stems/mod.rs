@@ -87,10 +87,10 @@ pub struct Inventory {
     /// ellipses that share the stem's shape (`fit::fit_ellipses_sharing_shape`: a centre and
     /// size per slice, one ellipticity and orientation for the stem, held by a prior of a few
     /// per cent), whose tape diameters a partial arc of an oval stem does not bias as it does a
-    /// circle's; `None`: circles only. Default 0.25: on simulated single TLS scans (seeds
-    /// 11–17) DBH RMSE 1.05 cm (1.20 with an oval per slice and the same prior, 1.31 with free
-    /// ovals from 0.6, 1.24 from 0.35); seeds 18–22, not used in choosing it, 1.07 (1.13 an
-    /// oval per slice, 1.42 circles from 0.6).
+    /// circle's; `None`: circles only. Default 0.15: on simulated single TLS scans (seeds
+    /// 11–17) DBH RMSE 0.93 cm (0.99 from 0.25, 0.93 from 0.10; 1.20 with an oval per slice
+    /// and the same prior from 0.25, 1.31 with free ovals from 0.6); seeds 18–22, not used in
+    /// choosing it, 1.04 (1.07 from 0.25, 1.03 from 0.10, 1.13 an oval per slice).
     #[serde(default = "default_oval_min_arc")]
     pub oval_min_arc: Option<f64>,
     /// Look again for stems hidden at breast height but seen higher up (occluded by shrubs or
@@ -145,7 +145,7 @@ fn default_min_curve() -> (usize, f64) {
 }
 
 fn default_oval_min_arc() -> Option<f64> {
-    Some(0.25)
+    Some(0.15)
 }
 
 fn default_pass_max() -> Option<f64> {
