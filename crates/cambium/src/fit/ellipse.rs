@@ -180,8 +180,7 @@ pub(super) mod tests {
         seed: u64,
     ) -> Vec<[f64; 2]> {
         let mut rng = Stream::new(seed);
-        // Box–Muller.
-        let mut normal = move || (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (TAU * rng.uniform()).cos();
+        let mut normal = move || rng.normal();
         (0..n)
             .map(|k| {
                 let t = from + span * (k as f64 + 0.5) / n as f64;

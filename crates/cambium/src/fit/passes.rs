@@ -367,9 +367,7 @@ mod tests {
         // Twelve passes round a 20 cm stem, each seeing ±70° of it from its own side, with
         // 1.1 cm range noise along its beams (not along the stem's normal), and no drift.
         let mut rng = crate::rng::Stream::new(5);
-        let mut normal = move || {
-            (-2.0 * (1.0 - rng.uniform()).ln()).sqrt() * (std::f64::consts::TAU * rng.uniform()).cos()
-        };
+        let mut normal = move || rng.normal();
         let (mut r_mean, mut one_r) = (0.0, 0.0);
         let (trials, n) = (100, 12);
         for _ in 0..trials {

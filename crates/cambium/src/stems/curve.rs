@@ -228,14 +228,12 @@ pub fn stem_curve(
         }
         r0 = med_r;
         if pass == 2 {
-            let (which, sections): (Vec<usize>, Vec<_>) = slices
+            let sections: Vec<_> = slices
                 .iter_mut()
                 .enumerate()
                 .filter_map(|(k, s)| s.section.take().map(|sec| (k, sec)))
-                .unzip();
-            for (k, d) in which.into_iter().zip(section_diameters(&sections, p)) {
-                slices[k].d = d;
-            }
+                .collect();
+            set_section_diameters(&mut slices, sections, p);
         }
         let hs: Vec<f64> = slices.iter().map(|s| s.h - 1.3).collect();
         let (x0, bx, _) = robust_line(&hs, &slices.iter().map(|s| s.x).collect::<Vec<_>>());
@@ -449,7 +447,17 @@ fn correct_pass_drift(
             }
         }
     }
-    let (which, sections): (Vec<usize>, Vec<_>) = refitted.into_iter().unzip();
+    set_section_diameters(slices, refitted, p);
+}
+
+/// Sets the diameters of the slices at the given indices from their sections, fitted together
+/// ([`section_diameters`]).
+fn set_section_diameters(
+    slices: &mut [Slice],
+    sections: Vec<(usize, (Vec<[f64; 2]>, Circle))>,
+    p: &Inventory,
+) {
+    let (which, sections): (Vec<usize>, Vec<_>) = sections.into_iter().unzip();
     for (k, d) in which.into_iter().zip(section_diameters(&sections, p)) {
         slices[k].d = d;
     }
@@ -809,11 +817,9 @@ mod tests {
                 let pts: Vec<[f64; 2]> = (0..150)
                     .map(|i| {
                         let t = (i as f64 / 149.0 - 0.5) * 120f64.to_radians();
-                        // Box–Muller: 2 mm of radial noise.
-                        let g = (-2.0 * rng.uniform().max(1e-12).ln()).sqrt()
-                            * (std::f64::consts::TAU * rng.uniform()).cos();
+                        // 2 mm of radial noise.
                         let (x, y) = (a * t.cos(), b * t.sin());
-                        let s = 1.0 + 0.002 * g / x.hypot(y);
+                        let s = 1.0 + 0.002 * rng.normal() / x.hypot(y);
                         [c[0] + x * s, c[1] + y * s]
                     })
                     .collect();
