@@ -30,11 +30,12 @@ trap 'rm -rf "$tmp"' EXIT
 name=$(basename "$file")
 name=${name%.*}
 
-# best wall time (s) and the peak RSS (MB) of its run, of REPEATS runs of "$@"
+# best wall time (s) and the peak RSS (MB) of its run, of REPEATS runs of "$@"; "failed -"
+# (and the run's last lines on stderr) when it fails
 timed() {
   local best="" mem=""
   for _ in $(seq "$repeats"); do
-    /usr/bin/time -f "%e %M" -o "$tmp/time" "$@" > "$tmp/log" 2>&1 || { tail -n 3 "$tmp/log"; return 1; }
+    /usr/bin/time -f "%e %M" -o "$tmp/time" "$@" > "$tmp/log" 2>&1 || { tail -n 3 "$tmp/log" >&2; echo "failed -"; return 0; }
     read -r t m < "$tmp/time"
     if [ -z "$best" ] || python3 -c "import sys; sys.exit(0 if $t < $best else 1)"; then
       best=$t; mem=$((m / 1024))
@@ -77,8 +78,12 @@ echo "file:      $file ($(./target/release/cambium info "$file" --header-only | 
 echo "cambium:   $t_ours s, peak $m_ours MB  (cambium inventory FILE -o trees.csv)"
 echo "3DFin:     $t_fin s, peak $m_fin MB  (3DFin 0.6.0 cli --normalize; it $fin_default)"
 echo "sylva-rs:  $t_sylva s, peak $m_sylva MB  (sylva-rs 0.3.0 ground + trees)"
-python3 -c "print(f'ratio:     cambium is {$t_fin/$t_ours:.1f}x faster than 3DFin, {$t_sylva/$t_ours:.1f}x faster than sylva-rs')"
-args=("$tmp/cambium.csv" --3dfin "$tmp/fin/${name}_dbh_and_heights.txt" --sylva "$tmp/sylva.csv")
+ratio() { [ "$1" = failed ] && echo "$2 failed" || python3 -c "print(f'{$1/$t_ours:.1f}x faster than $2')"; }
+echo "ratio:     cambium is $(ratio "$t_fin" 3DFin), $(ratio "$t_sylva" sylva-rs)"
+args=("$tmp/cambium.csv")
+fin_table=$tmp/fin/${name}_dbh_and_heights.txt
+[ "$t_fin" != failed ] && [ -f "$fin_table" ] && args+=(--3dfin "$fin_table")
+[ "$t_sylva" != failed ] && [ -f "$tmp/sylva.csv" ] && args+=(--sylva "$tmp/sylva.csv")
 if [ -n "$truth" ]; then
   args+=(--truth "$truth")
 fi
@@ -87,6 +92,7 @@ if [ -n "$plot" ]; then
 fi
 if [ -n "${KEEP:-}" ]; then
   mkdir -p "$KEEP"
-  cp "${args[0]}" "${args[2]}" "${args[4]}" "$KEEP/"
+  cp "$tmp/cambium.csv" "$KEEP/"
+  cp "$fin_table" "$tmp/sylva.csv" "$KEEP/" 2> /dev/null || true
 fi
 python3 "$root/bench/compare_stems.py" "${args[@]}"

@@ -23,7 +23,8 @@ fn main() {
         class_threshold: a[6].parse().unwrap(),
         iterations: a[7].parse().unwrap(),
         slope_smooth: a[8] == "1",
-        ..Csf::default()
+        // The reference code's rule, whatever the density.
+        collision: cambium::terrain::Collision::Nearest,
     };
     let mut best = f64::INFINITY;
     let mut g = Vec::new();

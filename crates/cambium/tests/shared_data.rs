@@ -254,6 +254,26 @@ fn stems_of_a_normalised_breast_height_slice() {
 }
 
 #[test]
+fn default_ground_of_a_raw_tls_stand_lies_at_the_stems_feet() {
+    // treeiso's TLS pine stand, ground not removed: about 2,800 points a 0.5 m cloth cell, the
+    // ground between 1.0 m below and 0.3 m above z = 0. The paper's nearest-point collision let
+    // the cloth settle on stems and shrubs 3–5 m up; the default takes each cell's low points.
+    let Some(data) = shared() else { return };
+    let mut c = io::read_path(&data.join("treeiso/treeiso_LPine1_demo.laz")).unwrap();
+    let how = cambium::terrain::Ground::Csf(cambium::terrain::Csf::default());
+    let n = cambium::terrain::classify_ground(&mut c, &how).unwrap();
+    let class = c.classification.as_ref().unwrap();
+    let mut z: Vec<f64> = (0..c.len()).filter(|&i| class[i] == 2).map(|i| c.z[i]).collect();
+    z.sort_by(f64::total_cmp);
+    let (median, p99) = (z[z.len() / 2], z[z.len() * 99 / 100]);
+    assert!(n > 5000, "{n} ground points");
+    assert!(
+        median < 0.0 && p99 < 0.5,
+        "ground z median {median:.2}, 99 % {p99:.2} m"
+    );
+}
+
+#[test]
 fn treetops_on_lidr_mixed_conifer() {
     // Normalised ALS with lidR's lmf(ws = 5) defaults (hmin 2 m).
     let Some(data) = shared() else { return };

@@ -31,9 +31,10 @@ pub struct TerrainArgs {
     /// CSF: post-process steep slopes (let loose cloth snap to nearby ground).
     #[arg(long)]
     pub slope_smooth: bool,
-    /// CSF: collide the cloth with the lowest point of each cell instead of the nearest one
-    /// (better for dense TLS/MLS clouds; `nearest` is the paper's choice).
-    #[arg(long, default_value = "nearest", value_parser = ["nearest", "lowest"])]
+    /// CSF: collide the cloth with the point nearest each particle (the paper's choice, for
+    /// airborne clouds) or the lowest of its cell (dense TLS/MLS clouds, where the nearest is
+    /// often a stem); `auto`: the lowest when the cells hold 10 points or more on average.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "nearest", "lowest"])]
     pub collision: String,
     /// SMRF: cell of the minimum surface (m).
     #[arg(long, default_value_t = 1.0)]
@@ -79,10 +80,10 @@ impl TerrainArgs {
             class_threshold: self.class_threshold,
             iterations: self.iterations,
             slope_smooth: self.slope_smooth,
-            collision: if self.collision == "lowest" {
-                terrain::Collision::Lowest
-            } else {
-                terrain::Collision::Nearest
+            collision: match self.collision.as_str() {
+                "lowest" => terrain::Collision::Lowest,
+                "nearest" => terrain::Collision::Nearest,
+                _ => terrain::Collision::Auto,
             },
         }))
     }

@@ -7,7 +7,8 @@
 //! cloth stops moving, points within `class_threshold` of it are ground.
 //!
 //! As in the authors' code, each particle's collision height is the height of the point nearest
-//! to it in the plane (particles without one take the nearest value along their row or column),
+//! to it in the plane on airborne clouds, the lowest of its cell on dense terrestrial ones
+//! ([`Collision::Auto`]; particles without one take the nearest value along their row or column),
 //! the spring correction after `rigidness` relaxations is `1 - 0.7^n` of the gap for one movable
 //! particle and `(1 - 0.4^n) / 2` each for two, and the optional slope post-processing lets the
 //! still-movable parts of the cloth that lie within 0.3 m of their collision heights snap to them.
@@ -41,9 +42,16 @@ pub struct Csf {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Collision {
+    /// [`Collision::Lowest`] when the cloth's occupied cells hold on average
+    /// [`DENSE_CELL_POINTS`] points or more, else [`Collision::Nearest`]: the paper's rule on
+    /// airborne clouds (lidR's Megaplot.laz and Topography.laz, chablais3: 0.4–3.4 points a
+    /// 0.5 m cell), the lowest point on terrestrial and mobile ones (hundreds a cell), where
+    /// the point nearest a particle is most often a stem, a branch or a shrub and the cloth
+    /// sinks to it (on the treeiso TLS stand the nearest-point cloth lay 3–5 m up the stems).
+    #[default]
+    Auto,
     /// The point nearest to the particle in the plane, whatever its height (the paper's and the
     /// reference code's choice; right for ALS, where a cell holds few points).
-    #[default]
     Nearest,
     /// The lowest point of the particle's cell: for TLS/MLS clouds, where a cell holds many
     /// points and the nearest may be a stem or a shrub. In a cell of ten points or more, the
@@ -51,6 +59,10 @@ pub enum Collision {
     /// would otherwise pin the cloth below it, and the ground around would fail the threshold.
     Lowest,
 }
+
+/// Points per occupied cloth cell from which [`Collision::Auto`] takes the lowest point. A cell
+/// of ten points is where [`Collision::Lowest`] starts to skip the lowest two as outliers.
+pub const DENSE_CELL_POINTS: f64 = 10.0;
 
 impl Default for Csf {
     fn default() -> Self {
@@ -61,7 +73,7 @@ impl Default for Csf {
             class_threshold: 0.5,
             iterations: 500,
             slope_smooth: false,
-            collision: Collision::Nearest,
+            collision: Collision::Auto,
         }
     }
 }
@@ -132,8 +144,32 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
     let np = nx * ny;
     // Collision heights (inverted): the xy-nearest point, or a low point of the cell.
     let mut ihv = vec![f64::NAN; np];
-    match p.collision {
-        Collision::Nearest => {
+    let cell_of = |i: usize| {
+        let ix = ((cloud.x[i] - ox) / res).round() as usize;
+        let iy = ((cloud.y[i] - oy) / res).round() as usize;
+        iy * nx + ix
+    };
+    let lowest = match p.collision {
+        Collision::Nearest => false,
+        Collision::Lowest => true,
+        Collision::Auto => {
+            let mut occupied = vec![false; np];
+            for &i in &finite {
+                occupied[cell_of(i)] = true;
+            }
+            let cells = occupied.iter().filter(|&&o| o).count().max(1);
+            let per_cell = finite.len() as f64 / cells as f64;
+            let lowest = per_cell >= DENSE_CELL_POINTS;
+            tracing::info!(
+                per_cell,
+                lowest,
+                "CSF: lowest-point collision if the cloth's cells are dense"
+            );
+            lowest
+        }
+    };
+    match lowest {
+        false => {
             let mut best_d = vec![f64::INFINITY; np];
             for &i in &finite {
                 let fx = (cloud.x[i] - ox) / res;
@@ -147,14 +183,12 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
                 }
             }
         }
-        Collision::Lowest => {
+        true => {
             // The three lowest heights of each cell, ascending, and how many points it holds.
             let mut low = vec![[f64::INFINITY; 3]; np];
             let mut count = vec![0u32; np];
             for &i in &finite {
-                let ix = ((cloud.x[i] - ox) / res).round() as usize;
-                let iy = ((cloud.y[i] - oy) / res).round() as usize;
-                let k = iy * nx + ix;
+                let k = cell_of(i);
                 count[k] += 1;
                 let l = &mut low[k];
                 let z = cloud.z[i];
@@ -599,6 +633,46 @@ mod tests {
             .filter(|&i| (pts[i][0] - 12.5).hypot(pts[i][1] - 12.5) < 2.0 && !g[i])
             .count();
         assert_eq!(near_missed, 0, "ground points near the stray one left out");
+    }
+
+    /// A terrestrial scan: ground seen sparsely (a point every 0.3 m) under a dense shrub layer
+    /// 1–2 m up (a point every 5 cm). The point nearest a particle is then mostly a shrub and
+    /// the paper's cloth settles on the shrubs; the default (`Auto`, about 100 points a cell
+    /// here) takes the lowest point and stays on the ground.
+    #[test]
+    fn dense_clouds_collide_with_their_lowest_points() {
+        let (mut pts, mut truth) = (Vec::new(), Vec::new());
+        for i in 0..100 {
+            for j in 0..100 {
+                let (x, y) = (i as f64 * 0.3 + 0.01 * (j % 7) as f64, j as f64 * 0.3);
+                pts.push([x, y, 0.05 * x]);
+                truth.push(true);
+            }
+        }
+        for i in 0..600 {
+            for j in 0..600 {
+                let (x, y) = (i as f64 * 0.05, j as f64 * 0.05);
+                pts.push([x, y, 0.05 * x + 1.0 + ((i * 7 + j * 3) % 11) as f64 * 0.1]);
+                truth.push(false);
+            }
+        }
+        let c = PointCloud::from_xyz(&pts);
+        let score = |g: &[bool]| {
+            let found = g.iter().zip(&truth).filter(|(g, t)| **g && **t).count();
+            let wrong = g.iter().zip(&truth).filter(|(g, t)| **g && !**t).count();
+            (found as f64 / 10_000.0, wrong)
+        };
+        let (found, wrong) = score(&csf_ground(&c, &Csf::default()).unwrap());
+        assert!(
+            found > 0.99 && wrong == 0,
+            "auto: {found} of the ground, {wrong} shrub points"
+        );
+        let nearest = Csf {
+            collision: Collision::Nearest,
+            ..Csf::default()
+        };
+        let (found, _) = score(&csf_ground(&c, &nearest).unwrap());
+        assert!(found < 0.6, "nearest: {found} of the ground");
     }
 
     #[test]
