@@ -274,6 +274,31 @@ fn default_ground_of_a_raw_tls_stand_lies_at_the_stems_feet() {
 }
 
 #[test]
+fn a_single_spruce_is_one_tree() {
+    // TreeLS's spruce.laz: one Norway spruce with branches to the ground. Its hanging branches
+    // and the gaps in its foliage make short vertical arcs around the stem, which were taken
+    // for six more trees before a stem found on at least twice their share of levels within
+    // 1.25 m made them branches.
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("treels/spruce.laz")).unwrap();
+    let r = cambium::stems::inventory(&c, &cambium::stems::Inventory::tls(), &NoProgress).unwrap();
+    assert_eq!(
+        r.trees.len(),
+        1,
+        "{:?}",
+        r.trees.iter().map(|t| (t.x, t.y)).collect::<Vec<_>>()
+    );
+    let t = &r.trees[0];
+    assert!(t.x.hypot(t.y) < 0.3, "the stem at {:.2}, {:.2}", t.x, t.y);
+    // Hidden by branches below 5 m: no DBH, and the reason given.
+    assert!(
+        t.dbh_m.is_some() || t.note.contains("breast height hidden"),
+        "{}",
+        t.note
+    );
+}
+
+#[test]
 fn treetops_on_lidr_mixed_conifer() {
     // Normalised ALS with lidR's lmf(ws = 5) defaults (hmin 2 m).
     let Some(data) = shared() else { return };

@@ -26,6 +26,8 @@ pub struct Stem {
     pub slope_y: f64,
     pub points: Vec<usize>,
     pub n_slices: usize,
+    /// Levels of the stem curve its slices were sought on.
+    pub n_levels: usize,
     pub rmse: Option<f64>,
     pub arc_coverage: Option<f64>,
     pub circular_sd: Option<f64>,
@@ -98,6 +100,17 @@ impl Axis {
     }
 }
 
+/// Share of the sampled levels (those with ten points or more) a sparse stem must show on.
+const SAMPLED_SHARE: f64 = 0.6;
+
+/// The fewest slices a stem curve needs: `min_slices`, or fewer on a stem sampled on only a
+/// few levels — a sparse cloud's (spanner's handheld MLS clip: stems with 5 points a 10 cm
+/// level, 8 circles on the 10 levels that hold ten points) — when it shows on most of them
+/// (a shrub is sampled on every level and fits on few). Never fewer than four.
+fn fewest_slices(min_slices: usize, observed: usize) -> usize {
+    min_slices.min(((SAMPLED_SHARE * observed as f64).ceil() as usize).max(4))
+}
+
 pub fn stem_curve(
     cloud: &PointCloud,
     hag: &[f64],
@@ -116,6 +129,7 @@ pub fn stem_curve(
     let mut r0 = c.r;
     let mut slices: Vec<Slice> = Vec::new();
     let n_levels = ((p.curve.1 - p.curve.0) / p.slice_step).round() as usize + 1;
+    let mut observed = 0;
     for pass in 0..3 {
         let rs = if pass == 0 {
             1.5 * r0 + 0.08
@@ -143,6 +157,7 @@ pub fn stem_curve(
             }
         }
         let (u, v) = axis.basis();
+        observed = by_level.iter().filter(|l| l.len() >= 10).count();
         slices.clear();
         for (k, idx) in by_level.iter().enumerate() {
             if idx.len() < 10 {
@@ -242,12 +257,13 @@ pub fn stem_curve(
     }
     correct_pass_drift(cloud, hag, origin, &axis, &mut slices, p);
     let span = slices.last().unwrap().h - slices[0].h;
-    if slices.len() < p.min_curve.0 || span < p.min_curve.1 {
+    if slices.len() < fewest_slices(p.min_curve.0, observed) || span < p.min_curve.1 {
         tracing::debug!(
             x = c.x,
             y = c.y,
             r = c.r,
             slices = slices.len(),
+            observed,
             span,
             "candidate rejected: stem curve too short"
         );
@@ -322,6 +338,7 @@ pub fn stem_curve(
         slope_y: axis.by,
         points,
         n_slices: slices.len(),
+        n_levels,
         rmse: Some(rmse),
         arc_coverage: Some(near13.arc),
         circular_sd: Some(near13.csd),
@@ -607,26 +624,54 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
     Some(hi.0 - lo.0 + s)
 }
 
-/// Drops stems found twice (two clusters of one stem): of stems closer than their radii, the
-/// one with more slices stays.
+/// How far (m) from a stem a much weaker one is taken as its branch, not a tree: spruces' and
+/// firs' hanging branches and the gaps in their foliage make short vertical arcs within a crown
+/// radius of the stem (TreeLS's spruce.laz: six such "stems" 0.46–1.2 m from the tree, on 5–9
+/// of their curve's levels, against its 24).
+pub const BRANCH_REACH_M: f64 = 1.25;
+
+/// Drops stems found twice (two clusters of one stem) — of stems closer than their radii, the
+/// one with more slices stays — and branches taken for stems: a stem within
+/// [`BRANCH_REACH_M`] of one found on at least twice its share of the curve's levels. (A stem
+/// standing behind another from the scanner loses the same width of its surface at every
+/// height, not levels, to the shadow: the share of levels tells a stem from a branch.)
 pub fn remove_duplicates(stems: &mut Vec<Stem>) {
     stems.sort_by(|a, b| {
         b.n_slices
             .cmp(&a.n_slices)
             .then(b.points.len().cmp(&a.points.len()))
     });
+    let radius = |s: &Stem| s.r_seed.max(0.5 * s.dbh.unwrap_or(0.0));
     let mut kept: Vec<Stem> = Vec::new();
     for s in stems.drain(..) {
         if kept
             .iter()
-            .all(|k| (k.x - s.x).hypot(k.y - s.y) > k.r_seed + s.r_seed)
+            .all(|k| (k.x - s.x).hypot(k.y - s.y) > radius(k) + radius(&s))
         {
             kept.push(s);
         }
     }
+    let share = |s: &Stem| s.n_slices as f64 / s.n_levels.max(1) as f64;
+    kept.sort_by(|a, b| share(b).total_cmp(&share(a)));
+    let mut trees: Vec<Stem> = Vec::new();
+    for s in kept {
+        let branch = trees
+            .iter()
+            .any(|k| (k.x - s.x).hypot(k.y - s.y) <= BRANCH_REACH_M && share(k) >= 2.0 * share(&s));
+        if branch {
+            tracing::debug!(
+                x = s.x,
+                y = s.y,
+                slices = s.n_slices,
+                "a branch of a stronger stem beside it, not a tree"
+            );
+        } else {
+            trees.push(s);
+        }
+    }
     // A stable, spatial order for the ids: west to east, then south to north.
-    kept.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-    *stems = kept;
+    trees.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    *stems = trees;
 }
 
 pub(crate) fn median(mut v: Vec<f64>) -> f64 {
@@ -692,6 +737,60 @@ pub(crate) fn robust_line(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn stem(x: f64, y: f64, r: f64, n_slices: usize) -> Stem {
+        Stem {
+            x,
+            y,
+            r_seed: r,
+            dbh: Some(2.0 * r),
+            dbh_se: None,
+            lean_deg: 0.0,
+            slope_x: 0.0,
+            slope_y: 0.0,
+            points: vec![0; 10 * n_slices],
+            n_slices,
+            n_levels: 26,
+            rmse: None,
+            arc_coverage: None,
+            circular_sd: None,
+            quality: 0.5,
+            note: String::new(),
+            lowest_slice: (0.5, 2.0 * r),
+        }
+    }
+
+    #[test]
+    fn sparse_stems_need_most_of_their_sampled_levels() {
+        assert_eq!(fewest_slices(9, 26), 9);
+        assert_eq!(fewest_slices(9, 10), 6);
+        assert_eq!(fewest_slices(9, 13), 8);
+        assert_eq!(fewest_slices(9, 5), 4);
+        assert_eq!(fewest_slices(9, 0), 4);
+        assert_eq!(fewest_slices(4, 26), 4);
+        assert_eq!(fewest_slices(3, 2), 3);
+    }
+
+    #[test]
+    fn duplicates_and_branches_beside_a_stem_are_dropped() {
+        let mut s = vec![
+            stem(0.0, 0.0, 0.12, 24),
+            // The same stem found twice (closer than the two radii, its fitted one the wider).
+            stem(0.15, 0.0, 0.05, 10),
+            // Short vertical arcs within the crown: a branch, however wide its circle.
+            stem(0.8, 0.3, 0.1, 7),
+            stem(-1.1, 0.4, 0.09, 12),
+            // A neighbour seen on as many levels, and a weak stem further out: trees.
+            stem(0.0, 0.9, 0.1, 20),
+            stem(2.0, 0.0, 0.1, 5),
+        ];
+        remove_duplicates(&mut s);
+        let at: Vec<(f64, f64)> = s.iter().map(|s| (s.x, s.y)).collect();
+        assert_eq!(at, vec![(0.0, 0.0), (0.0, 0.9), (2.0, 0.0)]);
+        let mut none: Vec<Stem> = Vec::new();
+        remove_duplicates(&mut none);
+        assert!(none.is_empty());
+    }
 
     #[test]
     fn robust_line_ignores_an_outlier() {

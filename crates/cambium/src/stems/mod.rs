@@ -75,7 +75,8 @@ pub struct Inventory {
     /// a thin slice, stems are measured from the slices it has.
     #[serde(default)]
     pub normalized: bool,
-    /// Fewest accepted slices, and least vertical span between them (m), for a stem.
+    /// Fewest accepted slices, and least vertical span between them (m), for a stem; a stem
+    /// sampled on few levels needs fewer: 60 % of the levels that hold ten points, at least four.
     #[serde(default = "default_min_curve")]
     pub min_curve: (usize, f64),
     /// Measure one-sided slices by their silhouette's width (a calliper reading) rather than
@@ -201,6 +202,8 @@ impl Inventory {
             // Seen from many places along the path, a stem shows on most of its curve's 26
             // levels (on simulated MLS plots, seeds 11–15, every true stem on 25 or 26; a shrub
             // and a branch taken for stems on 5 and 8): a third of them, as if hidden up to 2.2 m.
+            // A sparse cloud's stem, sampled on fewer levels, needs 60 % of those it was
+            // sampled on (`curve::fewest_slices`).
             min_curve: (9, 0.8),
             pass_velocity: true,
             ..Inventory::tls()

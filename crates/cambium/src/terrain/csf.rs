@@ -44,7 +44,7 @@ pub struct Csf {
 pub enum Collision {
     /// [`Collision::Lowest`] when the cloth's occupied cells hold on average
     /// [`DENSE_CELL_POINTS`] points or more, else [`Collision::Nearest`]: the paper's rule on
-    /// airborne clouds (lidR's Megaplot.laz and Topography.laz, chablais3: 0.4–3.4 points a
+    /// airborne clouds (lidR's Megaplot.laz and Topography.laz, chablais3: 1.2–3.5 points a
     /// 0.5 m cell), the lowest point on terrestrial and mobile ones (hundreds a cell), where
     /// the point nearest a particle is most often a stem, a branch or a shrub and the cloth
     /// sinks to it (on the treeiso TLS stand the nearest-point cloth lay 3–5 m up the stems).
