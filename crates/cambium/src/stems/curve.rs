@@ -28,6 +28,8 @@ pub struct Stem {
     pub n_slices: usize,
     /// Levels of the stem curve its slices were sought on.
     pub n_levels: usize,
+    /// Height between its lowest and highest slice (m).
+    pub span: f64,
     pub rmse: Option<f64>,
     pub arc_coverage: Option<f64>,
     pub circular_sd: Option<f64>,
@@ -339,6 +341,7 @@ pub fn stem_curve(
         points,
         n_slices: slices.len(),
         n_levels,
+        span,
         rmse: Some(rmse),
         arc_coverage: Some(near13.arc),
         circular_sd: Some(near13.csd),
@@ -624,6 +627,26 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
     Some(hi.0 - lo.0 + s)
 }
 
+/// A stem seen only high up is placed at 1.3 m by its axis's line, fitted over the curve's
+/// span: carried further down than that span, the line's slope (the lean) is shrunk by
+/// span / distance, so that its error grows no faster than the distance. The axis still passes
+/// through the lowest slice. (The demo's plot: a stem seen from 5.6 m up on 8 slices was put
+/// 1.31 m from its foot.)
+pub(crate) fn lean_within_reach(s: &mut Stem) {
+    let h0 = s.lowest_slice.0;
+    let down = h0 - 1.3;
+    if down <= s.span || down <= 0.0 {
+        return;
+    }
+    let k = s.span.max(0.0) / down;
+    let (x0, y0) = (s.x + s.slope_x * down, s.y + s.slope_y * down);
+    s.slope_x *= k;
+    s.slope_y *= k;
+    s.x = x0 - s.slope_x * down;
+    s.y = y0 - s.slope_y * down;
+    s.lean_deg = s.slope_x.hypot(s.slope_y).atan().to_degrees();
+}
+
 /// How far (m) from a stem a much weaker one is taken as its branch, not a tree: spruces' and
 /// firs' hanging branches and the gaps in their foliage make short vertical arcs within a crown
 /// radius of the stem (TreeLS's spruce.laz: six such "stems" 0.46–1.2 m from the tree, on 5–9
@@ -751,6 +774,7 @@ mod tests {
             points: vec![0; 10 * n_slices],
             n_slices,
             n_levels: 26,
+            span: 0.1 * n_slices as f64,
             rmse: None,
             arc_coverage: None,
             circular_sd: None,
@@ -769,6 +793,24 @@ mod tests {
         assert_eq!(fewest_slices(9, 0), 4);
         assert_eq!(fewest_slices(4, 26), 4);
         assert_eq!(fewest_slices(3, 2), 3);
+    }
+
+    #[test]
+    fn a_lean_is_carried_down_no_further_than_its_span() {
+        // Seen from 5.3 m up over 1 m, leaning 0.2 m a metre: placed 0.2 m, not 0.8 m, from
+        // the point under its lowest slice.
+        let mut s = stem(1.0, 2.0, 0.1, 10);
+        (s.slope_x, s.span, s.lowest_slice.0) = (0.2, 1.0, 5.3);
+        let at_h0 = s.x + s.slope_x * 4.0;
+        lean_within_reach(&mut s);
+        assert!((s.x + s.slope_x * 4.0 - at_h0).abs() < 1e-12);
+        assert!((s.x - (at_h0 - 0.2)).abs() < 1e-12 && (s.slope_x - 0.05).abs() < 1e-12);
+        assert!((s.lean_deg - 0.05f64.atan().to_degrees()).abs() < 1e-9);
+        // A curve that spans the distance keeps its lean.
+        let mut t = stem(1.0, 2.0, 0.1, 30);
+        (t.slope_x, t.span, t.lowest_slice.0) = (0.2, 3.0, 3.0);
+        lean_within_reach(&mut t);
+        assert_eq!((t.x, t.slope_x), (1.0, 0.2));
     }
 
     #[test]

@@ -451,6 +451,7 @@ fn measure_stems(
             } else {
                 s.dbh = None;
                 s.dbh_se = None;
+                curve::lean_within_reach(s);
                 format!(
                     "breast height hidden: stem seen from {h0:.1} m up (diameter {d0:.3} m there), too far above 1.3 m for a DBH"
                 )
