@@ -629,8 +629,9 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
 
 /// A stem seen only high up is placed at 1.3 m by its axis's line, fitted over the curve's
 /// span: carried further down than that span, the line's slope (the lean) is shrunk by
-/// span / distance, so that its error grows no faster than the distance. The axis still passes
-/// through the lowest slice. (The demo's plot: a stem seen from 5.6 m up on 8 slices was put
+/// span / distance, so that the lean shifts the stem below the curve no further than across
+/// it — a slope's error times a distance beyond the data grows without bound. The axis still
+/// passes through the lowest slice. (The demo's plot: a stem seen from 5.6 m up on 8 slices was put
 /// 1.31 m from its foot.)
 pub(crate) fn lean_within_reach(s: &mut Stem) {
     let h0 = s.lowest_slice.0;
