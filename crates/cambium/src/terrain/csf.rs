@@ -23,7 +23,9 @@ use crate::cloud::PointCloud;
 use rayon::prelude::*;
 
 /// CSF parameters. Defaults are lidR's `csf()` (cloth 0.5 m, rigidness 1, time step 0.65,
-/// threshold 0.5 m, 500 iterations, no slope smoothing), which suit forest plots.
+/// threshold 0.5 m, 500 iterations, no slope smoothing), which suit forest plots, with the
+/// collision chosen from the cloud's density ([`Collision::Auto`]: lidR's nearest point on
+/// airborne clouds).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct Csf {
