@@ -62,9 +62,10 @@ pub enum Collision {
     Lowest,
 }
 
-/// Points per occupied cloth cell from which [`Collision::Auto`] takes the lowest point. A cell
-/// of ten points is where [`Collision::Lowest`] starts to skip the lowest two as outliers.
-pub const DENSE_CELL_POINTS: f64 = 10.0;
+/// Points per occupied cloth cell, on average, from which [`Collision::Auto`] takes the lowest
+/// point; also the points of a cell from which [`Collision::Lowest`] skips its lowest two as
+/// outliers.
+pub const DENSE_CELL_POINTS: u32 = 10;
 
 impl Default for Csf {
     fn default() -> Self {
@@ -151,17 +152,19 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
         let iy = ((cloud.y[i] - oy) / res).round() as usize;
         iy * nx + ix
     };
-    let lowest = match p.collision {
-        Collision::Nearest => false,
-        Collision::Lowest => true,
-        Collision::Auto => {
-            let mut occupied = vec![false; np];
-            for &i in &finite {
-                occupied[cell_of(i)] = true;
-            }
-            let cells = occupied.iter().filter(|&&o| o).count().max(1);
+    // Points per cell: what `Auto` decides on and what the lowest-point collision needs.
+    let count = (p.collision != Collision::Nearest).then(|| {
+        let mut count = vec![0u32; np];
+        for &i in &finite {
+            count[cell_of(i)] += 1;
+        }
+        count
+    });
+    let lowest = match (p.collision, &count) {
+        (Collision::Auto, Some(count)) => {
+            let cells = count.iter().filter(|&&c| c > 0).count().max(1);
             let per_cell = finite.len() as f64 / cells as f64;
-            let lowest = per_cell >= DENSE_CELL_POINTS;
+            let lowest = per_cell >= DENSE_CELL_POINTS as f64;
             tracing::info!(
                 per_cell,
                 lowest,
@@ -169,30 +172,14 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
             );
             lowest
         }
+        (c, _) => c == Collision::Lowest,
     };
-    match lowest {
-        false => {
-            let mut best_d = vec![f64::INFINITY; np];
-            for &i in &finite {
-                let fx = (cloud.x[i] - ox) / res;
-                let fy = (cloud.y[i] - oy) / res;
-                let (ix, iy) = (fx.round() as usize, fy.round() as usize);
-                let k = iy * nx + ix;
-                let d = (fx - ix as f64).powi(2) + (fy - iy as f64).powi(2);
-                if d < best_d[k] {
-                    best_d[k] = d;
-                    ihv[k] = -cloud.z[i];
-                }
-            }
-        }
-        true => {
-            // The three lowest heights of each cell, ascending, and how many points it holds.
+    match count {
+        Some(count) if lowest => {
+            // The three lowest heights of each cell, ascending.
             let mut low = vec![[f64::INFINITY; 3]; np];
-            let mut count = vec![0u32; np];
             for &i in &finite {
-                let k = cell_of(i);
-                count[k] += 1;
-                let l = &mut low[k];
+                let l = &mut low[cell_of(i)];
                 let z = cloud.z[i];
                 if z < l[2] {
                     l[2] = z;
@@ -206,7 +193,21 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
             }
             for k in 0..np {
                 if count[k] > 0 {
-                    ihv[k] = -low[k][if count[k] >= 10 { 2 } else { 0 }];
+                    ihv[k] = -low[k][if count[k] >= DENSE_CELL_POINTS { 2 } else { 0 }];
+                }
+            }
+        }
+        _ => {
+            let mut best_d = vec![f64::INFINITY; np];
+            for &i in &finite {
+                let fx = (cloud.x[i] - ox) / res;
+                let fy = (cloud.y[i] - oy) / res;
+                let (ix, iy) = (fx.round() as usize, fy.round() as usize);
+                let k = iy * nx + ix;
+                let d = (fx - ix as f64).powi(2) + (fy - iy as f64).powi(2);
+                if d < best_d[k] {
+                    best_d[k] = d;
+                    ihv[k] = -cloud.z[i];
                 }
             }
         }
