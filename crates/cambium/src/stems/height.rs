@@ -23,6 +23,11 @@ pub struct TreeHeight {
     pub note: Option<&'static str>,
     /// The height is the stand curve's prediction, not a measurement.
     pub modelled: bool,
+    /// Where the voxel graph's top stands (local frame x, y; height above ground).
+    pub crown_top: Option<[f64; 3]>,
+    /// The graph's top is the highest return within [`APEX_RADIUS`] and no other stem's
+    /// treetop: the tree's own apex, though too close to a taller crown for the treetop window.
+    pub crown_apex: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -238,6 +243,8 @@ pub fn segment(
     let mut trees = vec![TreeHeight::default(); n_trees];
     let mut best: Vec<f64> = vec![f64::MIN; n_trees];
     let mut best_any: Vec<f64> = vec![f64::MIN; n_trees];
+    let mut best_at: Vec<Option<[i32; 3]>> = vec![None; n_trees];
+    let mut best_any_at: Vec<Option<[i32; 3]>> = vec![None; n_trees];
     for v in 0..keys.len() {
         let t = label[v] as usize;
         if t == 0 {
@@ -252,15 +259,20 @@ pub fn segment(
         if (vx - ax).hypot(vy - ay) > 1.0 + 0.12 * top[v] {
             continue;
         }
-        best_any[t - 1] = best_any[t - 1].max(top[v]);
-        if count[v] >= 2 {
-            best[t - 1] = best[t - 1].max(top[v]);
+        if top[v] > best_any[t - 1] {
+            best_any[t - 1] = top[v];
+            best_any_at[t - 1] = Some(k);
+        }
+        if count[v] >= 2 && top[v] > best[t - 1] {
+            best[t - 1] = top[v];
+            best_at[t - 1] = Some(k);
         }
     }
     let mut near_top = vec![0u32; n_trees];
     for t in 0..n_trees {
         if best[t] == f64::MIN && best_any[t] > f64::MIN {
             best[t] = best_any[t];
+            best_at[t] = best_any_at[t];
         }
     }
     for v in 0..keys.len() {
@@ -278,6 +290,9 @@ pub fn segment(
                 from_top: None,
                 note: None,
                 modelled: false,
+                crown_top: best_at[t]
+                    .map(|k| [(k[0] as f64 + 0.5) * voxel, (k[1] as f64 + 0.5) * voxel, best[t]]),
+                crown_apex: false,
             };
         }
     }
@@ -301,6 +316,9 @@ fn treetop_reach(h: f64) -> f64 {
 /// whose axis, extended to the top's height, passes nearest (within [`treetop_reach`]),
 /// closest pairs first, one top a stem. Occlusion inside a crown often cuts the voxel graph
 /// between a stem and its own top; the CHM still sees the top, and the axis says whose it is.
+/// A stem left without a treetop is then asked whether its crown's top is its own apex: the
+/// highest return within [`APEX_RADIUS`], and no other stem's treetop. The treetop window (2–6 m
+/// wide) misses a tree whose apex stands close to a taller crown's flank.
 pub fn heights_from_treetops(
     cloud: &PointCloud,
     hag: &[f64],
@@ -347,7 +365,42 @@ pub fn heights_from_treetops(
         t.height = Some(tops[ti].h);
         t.top_seen = true;
     }
+    let taken: Vec<(usize, usize)> = tops
+        .iter()
+        .zip(&top_done)
+        .filter(|(_, d)| **d)
+        .filter_map(|(t, _)| chm.cell_of(t.x, t.y))
+        .collect();
+    for t in heights.trees.iter_mut().filter(|t| t.from_top.is_none()) {
+        let Some([x, y, h]) = t.crown_top else { continue };
+        let Some((c0, r0)) = chm.cell_of(x, y) else {
+            continue;
+        };
+        let k = (APEX_RADIUS / chm.res).ceil() as isize;
+        let mut highest = (f32::MIN, (c0, r0));
+        for dr in -k..=k {
+            for dc in -k..=k {
+                if ((dr * dr + dc * dc) as f64).sqrt() * chm.res > APEX_RADIUS + 1e-9 {
+                    continue;
+                }
+                let (c, r) = (c0 as isize + dc, r0 as isize + dr);
+                if c < 0 || r < 0 {
+                    continue;
+                }
+                if let Some(v) = chm.get(c as usize, r as usize) {
+                    if v > highest.0 {
+                        highest = (v, (c as usize, r as usize));
+                    }
+                }
+            }
+        }
+        // The CHM holds f32 heights.
+        t.crown_apex = (highest.0 as f64) <= h + 0.01 && !taken.contains(&highest.1);
+    }
 }
+
+/// How far (m) around a crown's top no return may stand higher for it to be the tree's apex.
+const APEX_RADIUS: f64 = 1.0;
 
 /// Settles each tree's height between its two answers with the stand's own height–diameter
 /// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
@@ -355,7 +408,8 @@ pub fn heights_from_treetops(
 /// or that has only one, takes the answer nearest the curve. A tree with no treetop of its own
 /// (a neighbour's crown covers it) whose crown reaches above the curve takes the curve: the
 /// graph climbs into the covering crown (on simulated MLS plots, seeds 11–15, this brought the
-/// height RMSE from 1.75 m to 1.20 m on average). When the answer is off the curve by more
+/// height RMSE from 1.75 m to 1.20 m on average) — unless the crown's top is its own apex
+/// (simulated MLS seed 13: a 23.6 m tree beside a 25 m one, measured 23.6, the curve 20.8). When the answer is off the curve by more
 /// than three robust standard deviations — unless it is the tree's own treetop below the
 /// curve — or is a lower bound (top not seen) below it, the tree takes the curve's height,
 /// marked as modelled — as an inventory predicts the heights of trees it could not measure
@@ -409,7 +463,7 @@ pub fn settle_with_stand_curve(
             t.top_seen = in_sight(k, best).unwrap_or(t.from_top == Some(best));
         }
         let measured = t.height.unwrap_or(best);
-        if t.from_top.is_none() && measured > pred {
+        if t.from_top.is_none() && measured > pred && !(t.crown_apex && t.from_crown == Some(measured)) {
             // No maximum of the canopy model is this tree's: something higher covers its top,
             // and the voxel graph may have climbed into that neighbour's crown. Its crown's
             // top is then an upper bound, and one above the curve gives way to the curve.
@@ -520,6 +574,8 @@ mod tests {
             from_top: top,
             note: None,
             modelled: false,
+            crown_top: None,
+            crown_apex: false,
         }
     }
 
@@ -600,6 +656,12 @@ mod tests {
         trees.push(measured(curve(0.28) + 10.0, Some(curve(0.28) - 8.0), true));
         dbh.push(Some(0.29));
         trees.push(measured(curve(0.29) - 10.0, Some(curve(0.29) + 8.0), true));
+        // A crown above the curve with no treetop, but its top is the tree's own apex: kept.
+        dbh.push(Some(0.22));
+        trees.push(TreeHeight {
+            crown_apex: true,
+            ..measured(curve(0.22) + 1.0, None, true)
+        });
         let mut h = Heights {
             trees,
             point_tree: Vec::new(),
@@ -634,6 +696,11 @@ mod tests {
         assert!(
             over.modelled && (over.height.unwrap() - curve(0.29)).abs() < 0.5,
             "{over:?}"
+        );
+        let apex = &h.trees[16];
+        assert!(
+            !apex.modelled && apex.height == Some(curve(0.22) + 1.0),
+            "{apex:?}"
         );
     }
 
@@ -684,5 +751,48 @@ mod tests {
         assert!((first - 25.0).abs() < 0.01, "{first}");
         assert_eq!(h.trees[1].from_top, None, "{:?}", h.trees[1]);
         assert!((treetop_reach(20.0) - 1.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_crown_top_with_nothing_higher_around_is_the_trees_apex() {
+        // A 30 m crown over the first stem; a 34 m one over the second, 3.35 m away, whose
+        // flank comes within 1.35 m of the first apex at 30 m and rises above it within the
+        // treetop window (2 m at 30 m) but not within 1 m; a third stem under that flank,
+        // whose graph climbed to 31 m on it. Apexes at cell centres of the 0.5 m CHM.
+        let axis = |x: f64| Axis {
+            x,
+            y: 0.25,
+            slope_x: 0.0,
+            slope_y: 0.0,
+            r: 0.15,
+        };
+        let axes = [axis(0.25), axis(3.6), axis(5.1)];
+        let mut pts = cone([0.25, 0.25, 30.0]);
+        pts.extend(cone([3.6, 0.25, 34.0]));
+        let cloud = PointCloud::from_xyz(&pts);
+        let hag: Vec<f64> = pts.iter().map(|p| p[2]).collect();
+        let crown = |top: [f64; 3]| TreeHeight {
+            height: Some(top[2]),
+            from_crown: Some(top[2]),
+            crown_top: Some(top),
+            ..TreeHeight::default()
+        };
+        let mut h = Heights {
+            trees: vec![
+                crown([0.25, 0.25, 30.0]),
+                crown([3.6, 0.25, 34.0]),
+                crown([5.1, 0.25, 31.0]),
+            ],
+            point_tree: Vec::new(),
+        };
+        heights_from_treetops(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0], &mut h);
+        assert_eq!(h.trees[0].from_top, None, "{:?}", h.trees[0]);
+        assert!(h.trees[0].crown_apex, "{:?}", h.trees[0]);
+        assert!(
+            (h.trees[1].from_top.unwrap() - 34.0).abs() < 0.01,
+            "{:?}",
+            h.trees[1]
+        );
+        assert!(!h.trees[2].crown_apex, "{:?}", h.trees[2]);
     }
 }
