@@ -470,6 +470,35 @@ impl PointCloud {
         self.extra.clear();
     }
 
+    /// Makes room for `additional` more points in every column the cloud has, so that a reader
+    /// appending chunk by chunk allocates each column once (growth by doubling could leave a
+    /// column with nearly twice the room it needs).
+    pub fn reserve(&mut self, additional: usize) {
+        fn opt<T>(c: &mut Option<Vec<T>>, n: usize) {
+            if let Some(v) = c {
+                v.reserve_exact(n);
+            }
+        }
+        self.x.reserve_exact(additional);
+        self.y.reserve_exact(additional);
+        self.z.reserve_exact(additional);
+        opt(&mut self.intensity, additional);
+        opt(&mut self.return_number, additional);
+        opt(&mut self.number_of_returns, additional);
+        opt(&mut self.classification, additional);
+        opt(&mut self.flags, additional);
+        opt(&mut self.scan_angle, additional);
+        opt(&mut self.user_data, additional);
+        opt(&mut self.point_source_id, additional);
+        opt(&mut self.gps_time, additional);
+        opt(&mut self.rgb, additional);
+        opt(&mut self.nir, additional);
+        opt(&mut self.waveform, additional);
+        for c in &mut self.extra {
+            c.values.reserve_exact(additional);
+        }
+    }
+
     /// Appends `other`'s points. Columns present in only one side are filled with zeros (extra
     /// columns: matched by name). The CRS and LAS layout of `self` are kept.
     pub fn append(&mut self, other: &PointCloud) {
@@ -556,6 +585,19 @@ impl PointCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reserve_makes_room_in_every_column_it_has() {
+        let mut c = PointCloud::from_xyz(&[[1.0, 2.0, 3.0]]);
+        c.gps_time = Some(vec![7.0]);
+        c.extra.push(ExtraColumn::new("a", ScalarType::F32, vec![0.5]));
+        c.reserve(1000);
+        assert_eq!(c.len(), 1);
+        assert!(c.x.capacity() >= 1001 && c.z.capacity() >= 1001);
+        assert!(c.gps_time.as_ref().unwrap().capacity() >= 1001);
+        assert!(c.extra[0].values.capacity() >= 1001);
+        assert!(c.intensity.is_none(), "a column it has not stays absent");
+    }
 
     #[test]
     fn crs_in_feet_is_recognised() {

@@ -282,10 +282,31 @@ fn tin_layer(r: &mut Raster, pts: &CanopyPoints, idx: &[usize], max_edge: f64) {
     }
 }
 
-/// The highest `h` of the points in each cell of `res` (p2r without a subcircle); `None` when
-/// there are no points or the extent is too large.
-pub fn chm_p2r(x: &[f64], y: &[f64], h: &[f64], res: f64) -> Option<Raster> {
-    rasterize_canopy(&CanopyPoints::new(x, y, h), res, &ChmMethod::p2r()).ok()
+/// The highest h of the points in each cell of `res` (p2r without a subcircle), the points
+/// `point(0..n)` as `[x, y, h]` (`None`: left out) — read twice, not copied; `None` when no
+/// point is usable or the extent is too large.
+pub fn chm_p2r(n: usize, point: impl Fn(usize) -> Option<[f64; 3]>, res: f64) -> Option<Raster> {
+    let usable = |i: usize| point(i).filter(|p| p.iter().all(|v| v.is_finite()));
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for [x, y, _] in (0..n).filter_map(usable) {
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+    }
+    if !(x0 <= x1 && res > 0.0) || ((x1 - x0) / res + 2.0) * ((y1 - y0) / res + 2.0) > MAX_CELLS {
+        return None;
+    }
+    let mut r = Raster::covering(x0, y0, x1, y1, res);
+    for [x, y, h] in (0..n).filter_map(usable) {
+        if let Some((c, row)) = r.cell_of(x, y) {
+            let v = &mut r.data[row * r.nx + c];
+            if *v == r.nodata || h as f32 > *v {
+                *v = h as f32;
+            }
+        }
+    }
+    Some(r)
 }
 
 #[cfg(test)]
@@ -346,6 +367,27 @@ mod tests {
             }
         }
         assert!(pf.filled() >= tin.filled() - 2);
+    }
+
+    #[test]
+    fn p2r_of_points_read_in_place_is_rasterize_canopys_p2r() {
+        // The second returns left out by the closure, as if gone from the slices; a NaN kept
+        // out by both.
+        let (x, mut y, h, rn) = cone();
+        y[5] = f64::NAN;
+        let (mut fx, mut fy, mut fh) = (vec![], vec![], vec![]);
+        for i in (0..x.len()).filter(|&i| rn[i] == 1) {
+            fx.push(x[i]);
+            fy.push(y[i]);
+            fh.push(h[i]);
+        }
+        let want = rasterize_canopy(&CanopyPoints::new(&fx, &fy, &fh), 0.5, &ChmMethod::p2r()).unwrap();
+        let got = chm_p2r(x.len(), |i| (rn[i] == 1).then(|| [x[i], y[i], h[i]]), 0.5).unwrap();
+        assert_eq!((got.x0, got.y0, got.nx, got.ny), (want.x0, want.y0, want.nx, want.ny));
+        assert_eq!(got.data, want.data);
+        assert!(chm_p2r(3, |_| None, 0.5).is_none());
+        assert!(chm_p2r(1, |_| Some([0.0, 0.0, 1.0]), 0.0).is_none());
+        assert!(chm_p2r(2, |i| Some([i as f64 * 1e9, 0.0, 1.0]), 0.5).is_none());
     }
 
     #[test]

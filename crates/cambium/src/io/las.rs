@@ -505,7 +505,8 @@ pub fn read_with(path: &Path, minimal: bool, progress: &dyn Progress) -> Result<
         match cloud.as_mut() {
             None => {
                 let mut first = c;
-                reserve_all(&mut first, total as usize);
+                let more = (total as usize).saturating_sub(first.len());
+                first.reserve(more);
                 cloud = Some(first);
             }
             Some(acc) => acc.append(&c),
@@ -519,13 +520,6 @@ pub fn read_with(path: &Path, minimal: bool, progress: &dyn Progress) -> Result<
         }
         c
     }))
-}
-
-fn reserve_all(c: &mut PointCloud, total: usize) {
-    let extra = total.saturating_sub(c.len());
-    c.x.reserve(extra);
-    c.y.reserve(extra);
-    c.z.reserve(extra);
 }
 
 fn empty_cloud(h: &LasHeader, layout: &LasLayout) -> PointCloud {

@@ -133,26 +133,27 @@ pub fn segment(
 ) -> Heights {
     let n_trees = axes.len();
     let n = cloud.len();
-    let mut keyed: Vec<([i32; 3], u32)> = (0..n)
-        .filter(|&i| !ground[i] && hag[i] > 0.3 && hag[i].is_finite())
-        .map(|i| {
-            (
-                [
-                    ((cloud.x[i] - origin[0]) / voxel).floor() as i32,
-                    ((cloud.y[i] - origin[1]) / voxel).floor() as i32,
-                    (hag[i] / voxel).floor() as i32,
-                ],
-                i as u32,
-            )
-        })
-        .collect();
+    let crown = |i: usize| !ground[i] && hag[i] > 0.3 && hag[i].is_finite();
+    // Counted first: collected from a filter, the keys would grow by doubling (16 bytes a point).
+    let mut keyed: Vec<([i32; 3], u32)> = Vec::with_capacity((0..n).filter(|&i| crown(i)).count());
+    keyed.extend((0..n).filter(|&i| crown(i)).map(|i| {
+        (
+            [
+                ((cloud.x[i] - origin[0]) / voxel).floor() as i32,
+                ((cloud.y[i] - origin[1]) / voxel).floor() as i32,
+                (hag[i] / voxel).floor() as i32,
+            ],
+            i as u32,
+        )
+    }));
     keyed.par_sort_unstable();
     // Voxels: key, top height, point count, seed tree.
     let mut keys: Vec<[i32; 3]> = Vec::new();
     let mut top: Vec<f64> = Vec::new();
     let mut count: Vec<u32> = Vec::new();
     let mut seed: Vec<u32> = Vec::new();
-    let mut point_voxel: Vec<(u32, u32)> = Vec::with_capacity(keyed.len());
+    // Per point: its voxel (u32::MAX none); 4 bytes a point where the sorted keys took 16.
+    let mut point_voxel = vec![u32::MAX; n];
     for (k, i) in &keyed {
         if keys.last() != Some(k) {
             keys.push(*k);
@@ -166,8 +167,9 @@ pub fn segment(
         if stem_of[*i as usize] != 0 && seed[v] == 0 {
             seed[v] = stem_of[*i as usize];
         }
-        point_voxel.push((*i, v as u32));
+        point_voxel[*i as usize] = v as u32;
     }
+    drop(keyed);
     let map = VoxelIndex::new(&keys);
     // Up each stem's axis: occupied voxels within reach of the axis seed the tree, until a gap
     // of more than 3 m. (A 1 m gap, meant to stop a covered tree's seeds short of the crown
@@ -296,9 +298,10 @@ pub fn segment(
             };
         }
     }
-    let mut point_tree = vec![0u32; n];
-    for (i, v) in point_voxel {
-        point_tree[i as usize] = label[v as usize];
+    // The voxels' labels written over the points' voxels.
+    let mut point_tree = point_voxel;
+    for v in &mut point_tree {
+        *v = if *v == u32::MAX { 0 } else { label[*v as usize] };
     }
     Heights { trees, point_tree }
 }
@@ -327,11 +330,10 @@ pub fn heights_from_treetops(
     origin: [f64; 2],
     heights: &mut Heights,
 ) {
-    let idx: Vec<usize> = (0..cloud.len()).filter(|&i| !ground[i] && hag[i] > 2.0).collect();
-    let xs: Vec<f64> = idx.iter().map(|&i| cloud.x[i] - origin[0]).collect();
-    let ys: Vec<f64> = idx.iter().map(|&i| cloud.y[i] - origin[1]).collect();
-    let hs: Vec<f64> = idx.iter().map(|&i| hag[i]).collect();
-    let Some(chm) = crate::canopy::chm_p2r(&xs, &ys, &hs, 0.5) else {
+    let point = |i: usize| {
+        (!ground[i] && hag[i] > 2.0).then(|| [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]])
+    };
+    let Some(chm) = crate::canopy::chm_p2r(cloud.len(), point, 0.5) else {
         return;
     };
     let w = crate::canopy::Window::Linear {

@@ -613,10 +613,8 @@ pub fn inventory(
     } else {
         let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
         lap("ground");
-        let gpts: Vec<[f64; 3]> = (0..cloud.len())
-            .filter(|&i| ground[i])
-            .map(|i| cloud.point(i))
-            .collect();
+        let mut gpts: Vec<[f64; 3]> = Vec::with_capacity(ground.iter().filter(|g| **g).count());
+        gpts.extend((0..cloud.len()).filter(|&i| ground[i]).map(|i| cloud.point(i)));
         let tin = Tin::from_points(&gpts, 0.2)?;
         lap("TIN");
         let hag = terrain::normalize(cloud, &tin);

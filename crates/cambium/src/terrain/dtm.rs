@@ -74,15 +74,23 @@ impl Tin {
     /// Triangulates ground points, first thinned to one point per `thin` × `thin` cell (the one
     /// of median height), which keeps the TIN small on dense TLS ground without biasing it.
     pub fn from_points(points: &[[f64; 3]], thin: f64) -> Result<Tin, TerrainError> {
-        let pts: Vec<[f64; 3]> = points
-            .iter()
-            .copied()
-            .filter(|p| p.iter().all(|v| v.is_finite()))
-            .collect();
+        let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+        // Copied only when some point must go: the ground of a dense TLS plot is millions.
+        let owned: Vec<[f64; 3]>;
+        let pts: &[[f64; 3]] = if points.iter().all(finite) {
+            points
+        } else {
+            owned = points.iter().copied().filter(finite).collect();
+            &owned
+        };
         if pts.len() < 3 {
             return Err(TerrainError::TooFewGround(pts.len()));
         }
-        let kept = if thin > 0.0 { thin_median(&pts, thin) } else { pts };
+        let kept = if thin > 0.0 {
+            thin_median(pts, thin)
+        } else {
+            pts.to_vec()
+        };
         if kept.len() < 3 {
             return Err(TerrainError::TooFewGround(kept.len()));
         }
