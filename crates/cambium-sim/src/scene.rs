@@ -236,7 +236,16 @@ impl Scene {
 
     /// The nearest thing the ray meets in `(t_min, t_max)`. `key` identifies the ray (for the
     /// porous draws); `pass` distinguishes the successive returns of one pulse.
+    /// A ray that starts under the ground has met it already: a pulse's next return searched
+    /// from beyond the dead zone of one within that distance above the ground (a shrub, a log)
+    /// finds nothing — the ground's echo merged with the first. (It used to return the start
+    /// point itself, a ground point up to the dead zone under the terrain: under the simulated
+    /// ULS conifers, CSF's cloth sank onto those, 0.4–0.9 m low.)
     pub fn cast(&self, ray: &crate::geom::Ray, t_min: f64, t_max: f64, key: u64, pass: u32) -> Option<Hit> {
+        let start = at(ray.o, ray.d, t_min);
+        if self.terrain.inside(start) && start[2] < self.terrain.height(start[0], start[1]) {
+            return None;
+        }
         let mut best: Option<Hit> = None;
         let mut best_t = t_max;
         let g = &self.grid;

@@ -136,7 +136,7 @@ impl Terrain {
         normalize([-dx, -dy, 1.0])
     }
 
-    fn inside(&self, p: V3) -> bool {
+    pub(crate) fn inside(&self, p: V3) -> bool {
         p[0] >= self.xy_min[0] && p[0] <= self.xy_max[0] && p[1] >= self.xy_min[1] && p[1] <= self.xy_max[1]
     }
 

@@ -137,6 +137,30 @@ fn als_ground_share_of_first_returns_falls_with_canopy_cover() {
 }
 
 #[test]
+fn no_return_lies_under_the_ground() {
+    // A pulse's next return is searched beyond the dead zone (0.8 m for ULS) of the last; when
+    // that was a shrub or a log closer than that to the ground, the ground's echo is lost in it,
+    // not placed under the terrain (it was, up to 1.3 m down, and sank CSF's cloth there).
+    let p = ForestParams {
+        plot_size_m: 20.0,
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, 11);
+    let a = als::AlsParams {
+        pulse_density_per_m2: 300.0,
+        ..als::AlsParams::uls()
+    };
+    let r = als::scan(&g.scene, &a, [-10.0, -10.0], [10.0, 10.0], 5);
+    let later = (0..r.len()).filter(|&i| r.return_number[i] > 1).count();
+    assert!(later > 1000, "{later} later returns");
+    let deepest = (0..r.len())
+        .map(|i| r.p[i][2] - g.scene.terrain.height(r.p[i][0], r.p[i][1]))
+        .fold(f64::INFINITY, f64::min);
+    // Range noise 2 cm: five of those.
+    assert!(deepest > -0.1, "a return {deepest:.2} m under the ground");
+}
+
+#[test]
 fn scan2d_ranges_equal_analytic_ray_circle_distances() {
     let (cx, cy, rad) = (5.0, 2.0, 0.3);
     let scene = Scene::new(

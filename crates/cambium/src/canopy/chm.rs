@@ -383,7 +383,10 @@ mod tests {
         }
         let want = rasterize_canopy(&CanopyPoints::new(&fx, &fy, &fh), 0.5, &ChmMethod::p2r()).unwrap();
         let got = chm_p2r(x.len(), |i| (rn[i] == 1).then(|| [x[i], y[i], h[i]]), 0.5).unwrap();
-        assert_eq!((got.x0, got.y0, got.nx, got.ny), (want.x0, want.y0, want.nx, want.ny));
+        assert_eq!(
+            (got.x0, got.y0, got.nx, got.ny),
+            (want.x0, want.y0, want.nx, want.ny)
+        );
         assert_eq!(got.data, want.data);
         assert!(chm_p2r(3, |_| None, 0.5).is_none());
         assert!(chm_p2r(1, |_| Some([0.0, 0.0, 1.0]), 0.0).is_none());
