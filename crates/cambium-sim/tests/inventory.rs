@@ -290,3 +290,37 @@ fn merged_tls_scans_are_told_from_a_single_one() {
     assert!(r.recall >= 0.97 && r.precision >= 0.97, "{r:?}");
     assert!(r.dbh.rmse < 0.013 && r.height.rmse < 1.3, "{r:?}");
 }
+
+#[test]
+fn uls_plot_seen_from_two_flight_lines() {
+    // A UAV flight at 60 m, 1500 pulses/m², over a 30 m plot and its 8 m buffer (two lines):
+    // a stem gets a few points a level through the crowns.
+    use cambium_sim::sensor::als::{self, AlsParams};
+    let p = ForestParams {
+        plot_size_m: 30.0,
+        buffer_m: 8.0,
+        density_per_ha: 400.0,
+        ..ForestParams::default()
+    };
+    let g = forest::generate(&p, 12);
+    let h = g.plot_half + p.buffer_m;
+    let a = AlsParams {
+        pulse_density_per_m2: 1500.0,
+        ..AlsParams::uls()
+    };
+    let cloud = als::scan(&g.scene, &a, [-h, -h], [h, h], 12).into_cloud([0.0; 3]);
+    let res = inventory(&cloud, &Inventory::uls(), &NoProgress).unwrap();
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let r = score(&res.trees, &truth, [0.0, 0.0], g.plot_half);
+    eprintln!(
+        "ULS: P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm, height RMSE {:.2} m ({} points)",
+        r.precision,
+        r.recall,
+        r.dbh_rmse_cm,
+        r.dbh_bias_cm,
+        r.height.rmse,
+        cloud.len()
+    );
+    assert!(r.precision >= 0.9 && r.recall >= 0.4, "{r:?}");
+    assert!(r.dbh_rmse_cm <= 2.5, "{:?}", r.dbh);
+}

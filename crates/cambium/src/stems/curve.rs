@@ -168,10 +168,10 @@ pub fn stem_curve(
             }
         }
         let (u, v) = axis.basis();
-        observed = by_level.iter().filter(|l| l.len() >= 10).count();
+        observed = by_level.iter().filter(|l| l.len() >= p.slice_min_points).count();
         slices.clear();
         for (k, idx) in by_level.iter().enumerate() {
-            if idx.len() < 10 {
+            if idx.len() < p.slice_min_points {
                 continue;
             }
             let hc = p.curve.0 + k as f64 * p.slice_step;
@@ -204,7 +204,7 @@ pub fn stem_curve(
             let Ok(circle) = fitted else {
                 continue;
             };
-            if (circle.n as f64) < (0.4 * pts.len() as f64).max(8.0)
+            if (circle.n as f64) < (0.4 * pts.len() as f64).max((p.slice_min_points as f64).min(8.0))
                 || circle.x.hypot(circle.y) > 0.6 * r0 + 0.03
             {
                 continue;

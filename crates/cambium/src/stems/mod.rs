@@ -67,6 +67,9 @@ pub struct Inventory {
     pub curve: (f64, f64),
     pub slice_step: f64,
     pub slice_thickness: f64,
+    /// Fewest points of a slice for a circle (below: the level counts as not sampled).
+    #[serde(default = "default_slice_min_points")]
+    pub slice_min_points: usize,
     /// Voxel size of the crown segmentation for heights (m).
     pub height_voxel: f64,
     pub seed: u64,
@@ -151,6 +154,10 @@ const MAX_DBH_REACH_M: f64 = 3.0;
 /// A TLS tripod's usual height above the ground (m), for a scan position found from the cloud.
 const TRIPOD_HEIGHT_M: f64 = 1.5;
 
+fn default_slice_min_points() -> usize {
+    10
+}
+
 fn default_min_curve() -> (usize, f64) {
     (4, 0.7)
 }
@@ -187,6 +194,7 @@ impl Inventory {
             curve: (0.5, 3.0),
             slice_step: 0.1,
             slice_thickness: 0.1,
+            slice_min_points: default_slice_min_points(),
             height_voxel: 0.25,
             seed: 1,
             normalized: false,
@@ -236,6 +244,12 @@ impl Inventory {
             fit_threshold: 0.035,
             curve: (0.6, 3.0),
             slice_thickness: 0.2,
+            // Seen from above through the crowns, a stem gets a few points a level: with ten
+            // a slice, simulated ULS plots (1500 pulses/m², seeds 11–13) kept 32–50 % of their
+            // stems; with six 52–75 %, DBH RMSE 0.96–2.03 cm as before, one false stem in 52.
+            // (Four found 64–83 %, but on spanner's UAS clip 17 stems, several 1.3–1.6 m
+            // across or leaning 25–32°, where six find 6 and the TLS clip shows 9 trees.)
+            slice_min_points: 6,
             height_voxel: 0.4,
             caliper: false,
             hidden_base: false,
