@@ -492,6 +492,14 @@ pub fn settle_with_stand_curve(
     }
 }
 
+/// The least scatter (m) the stand curve is credited with. Its reliable trees, whose two
+/// answers agree, are mostly dominant ones and scatter less than the stand: on a simulated ULS
+/// plot (heights drawn 1.5 m about the curve) their robust sd was 1.07 m, and a tree's right
+/// crown top 3.2 m under the curve gave way to it (seed 11: height RMSE 1.12 → 0.92 m with
+/// this floor; simulated TLS and MLS plots and the demo, whose sd exceed it, unchanged).
+/// Height–diameter residuals of real stands are rarely under 1.5 m.
+const STAND_CURVE_MIN_SD: f64 = 1.5;
+
 /// H = a + b ln(DBH) through (ln DBH, height, censored) rows, and the robust sd of the
 /// uncensored rows' residuals. A censored height (top not in sight) is a lower bound: one below
 /// the curve says nothing against it, one above says the curve is too low there. So, with at
@@ -528,7 +536,7 @@ fn stand_curve(rows: &[(f64, f64, bool)]) -> (f64, f64, f64) {
         .filter(|r| exact < 3 || !r.2)
         .map(|r| (r.1 - a - b * r.0).abs())
         .collect();
-    (a, b, (1.4826 * super::curve::median(res)).max(0.5))
+    (a, b, (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD))
 }
 
 #[cfg(test)]
@@ -603,7 +611,7 @@ mod tests {
                 curve(d)
             );
         }
-        assert!(sd <= 0.5 + 1e-9);
+        assert!(sd <= STAND_CURVE_MIN_SD + 1e-9);
         let plain: Vec<(f64, f64, bool)> = rows.iter().map(|r| (r.0, r.1, false)).collect();
         let (a0, b0, _) = stand_curve(&plain);
         assert!(a0 + b0 * 0.45f64.ln() < curve(0.45) - 1.5);
@@ -664,6 +672,10 @@ mod tests {
             crown_apex: true,
             ..measured(curve(0.22) + 1.0, None, true)
         });
+        // A crown top in sight 3.5 m under the curve, no treetop: the reliable trees scatter by
+        // 0.3 m, but a stand by more (STAND_CURVE_MIN_SD): kept.
+        dbh.push(Some(0.24));
+        trees.push(measured(curve(0.24) - 3.5, None, true));
         let mut h = Heights {
             trees,
             point_tree: Vec::new(),
@@ -698,6 +710,11 @@ mod tests {
         assert!(
             over.modelled && (over.height.unwrap() - curve(0.29)).abs() < 0.5,
             "{over:?}"
+        );
+        let short = &h.trees[17];
+        assert!(
+            !short.modelled && short.height == Some(curve(0.24) - 3.5),
+            "{short:?}"
         );
         let apex = &h.trees[16];
         assert!(
