@@ -405,11 +405,13 @@ impl InventoryResult {
             let n = self.candidates;
             format!(
                 "no stems: {n} cluster{} {lo}–{hi} m above the ground, but too few slices above \
-                 {} fitted a circle {}–{} m across; is --platform right for this cloud?",
+                 {} fitted a circle {}–{} m across (a slice needs {} points on the stem); is \
+                 --platform right for this cloud, and does the scan sample the stems densely enough?",
                 if n == 1 { "" } else { "s" },
                 if n == 1 { "it" } else { "each" },
                 p.min_dbh,
-                p.max_dbh
+                p.max_dbh,
+                p.slice_min_points
             )
         })
     }
