@@ -93,14 +93,37 @@ pub enum ChmError {
 
 /// `[xmin, ymin, xmax, ymax]` of the points `usable` keeps; `None` when it keeps none.
 pub(super) fn extent(pts: &CanopyPoints, usable: impl Fn(usize) -> bool) -> Option<[f64; 4]> {
+    extent_of(
+        (0..pts.x.len())
+            .filter(|&i| usable(i))
+            .map(|i| [pts.x[i], pts.y[i]]),
+    )
+}
+
+fn extent_of(xy: impl Iterator<Item = [f64; 2]>) -> Option<[f64; 4]> {
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for i in (0..pts.x.len()).filter(|&i| usable(i)) {
-        x0 = x0.min(pts.x[i]);
-        y0 = y0.min(pts.y[i]);
-        x1 = x1.max(pts.x[i]);
-        y1 = y1.max(pts.y[i]);
+    for [x, y] in xy {
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
     }
     (x0 <= x1).then_some([x0, y0, x1, y1])
+}
+
+/// Cells a raster of `res` over the extent needs (with a cell's margin each side).
+fn cells_over([x0, y0, x1, y1]: [f64; 4], res: f64) -> f64 {
+    ((x1 - x0) / res + 2.0) * ((y1 - y0) / res + 2.0)
+}
+
+/// Raises the cell under (x, y) to h (p2r's rule: the highest point).
+fn raise_highest(r: &mut Raster, x: f64, y: f64, h: f32) {
+    if let Some((c, row)) = r.cell_of(x, y) {
+        let v = &mut r.data[row * r.nx + c];
+        if *v == r.nodata || h > *v {
+            *v = h;
+        }
+    }
 }
 
 /// The canopy model of `pts` at `res` by `how`, over the points' extent (cells aligned on
@@ -110,8 +133,9 @@ pub fn rasterize_canopy(pts: &CanopyPoints, res: f64, how: &ChmMethod) -> Result
         return Err(ChmError::BadResolution(res));
     }
     let n = pts.x.len();
-    let [x0, y0, x1, y1] = extent(pts, |i| pts.usable(i)).ok_or(ChmError::Empty)?;
-    let cells = ((x1 - x0) / res + 2.0) * ((y1 - y0) / res + 2.0);
+    let ext = extent(pts, |i| pts.usable(i)).ok_or(ChmError::Empty)?;
+    let [x0, y0, x1, y1] = ext;
+    let cells = cells_over(ext, res);
     if cells > MAX_CELLS {
         return Err(ChmError::TooLarge { cells, res });
     }
@@ -162,23 +186,14 @@ fn p2r(r: &mut Raster, pts: &CanopyPoints, subcircle: f64, keep: impl Fn(usize) 
     } else {
         Vec::new()
     };
-    let nodata = r.nodata;
     for i in 0..pts.x.len() {
         if !pts.usable(i) || !keep(i) {
             continue;
         }
         let h = pts.h[i] as f32;
-        let mut raise = |x: f64, y: f64| {
-            if let Some((c, row)) = r.cell_of(x, y) {
-                let v = &mut r.data[row * r.nx + c];
-                if *v == nodata || h > *v {
-                    *v = h;
-                }
-            }
-        };
-        raise(pts.x[i], pts.y[i]);
+        raise_highest(r, pts.x[i], pts.y[i], h);
         for (dx, dy) in &ring {
-            raise(pts.x[i] + dx, pts.y[i] + dy);
+            raise_highest(r, pts.x[i] + dx, pts.y[i] + dy, h);
         }
     }
 }
@@ -287,24 +302,14 @@ fn tin_layer(r: &mut Raster, pts: &CanopyPoints, idx: &[usize], max_edge: f64) {
 /// point is usable or the extent is too large.
 pub fn chm_p2r(n: usize, point: impl Fn(usize) -> Option<[f64; 3]>, res: f64) -> Option<Raster> {
     let usable = |i: usize| point(i).filter(|p| p.iter().all(|v| v.is_finite()));
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for [x, y, _] in (0..n).filter_map(usable) {
-        x0 = x0.min(x);
-        y0 = y0.min(y);
-        x1 = x1.max(x);
-        y1 = y1.max(y);
-    }
-    if !(x0 <= x1 && res > 0.0) || ((x1 - x0) / res + 2.0) * ((y1 - y0) / res + 2.0) > MAX_CELLS {
+    let ext = extent_of((0..n).filter_map(usable).map(|[x, y, _]| [x, y]))?;
+    if !(res > 0.0) || cells_over(ext, res) > MAX_CELLS {
         return None;
     }
+    let [x0, y0, x1, y1] = ext;
     let mut r = Raster::covering(x0, y0, x1, y1, res);
     for [x, y, h] in (0..n).filter_map(usable) {
-        if let Some((c, row)) = r.cell_of(x, y) {
-            let v = &mut r.data[row * r.nx + c];
-            if *v == r.nodata || h as f32 > *v {
-                *v = h as f32;
-            }
-        }
+        raise_highest(&mut r, x, y, h as f32);
     }
     Some(r)
 }
