@@ -437,7 +437,7 @@ const APEX_RADIUS: f64 = 1.0;
 
 /// Settles each tree's height between its two answers with the stand's own height–diameter
 /// relation. Where the voxel graph and the treetop agree (within 1.5 m) the tree is reliable;
-/// H = a + b ln(DBH) is fitted robustly to the reliable trees, and a tree whose answers disagree,
+/// a [`StandCurve`] is fitted robustly to the reliable trees, and a tree whose answers disagree,
 /// or that has only one, takes the answer nearest the curve. A tree with no treetop of its own
 /// (a neighbour's crown covers it) whose crown reaches above the curve takes the curve: the
 /// graph climbs into the covering crown (on simulated MLS plots, seeds 11–15, this brought the
@@ -463,7 +463,7 @@ pub fn settle_with_stand_curve(
             t.top_seen = seen;
         }
     }
-    // Trees whose two answers agree, as (ln DBH, height, top not in sight).
+    // Trees whose two answers agree, as (DBH, height, top not in sight).
     let reliable: Vec<(f64, f64, bool)> = heights
         .trees
         .iter()
@@ -471,7 +471,7 @@ pub fn settle_with_stand_curve(
         .zip(dbh)
         .filter_map(|((k, t), d)| match (t.from_crown, t.from_top, d) {
             (Some(a), Some(b), Some(d)) if (a - b).abs() <= 1.5 && *d > 0.0 => {
-                Some((d.ln(), b, in_sight(k, b) == Some(false)))
+                Some((*d, b, in_sight(k, b) == Some(false)))
             }
             _ => None,
         })
@@ -479,10 +479,12 @@ pub fn settle_with_stand_curve(
     if reliable.len() < 8 {
         return;
     }
-    let (a, b, sd) = stand_curve(&reliable);
+    let curve = StandCurve::fit(&reliable);
+    let sd = curve.sd;
+    tracing::debug!(?curve, rows = reliable.len(), "the stand's height–diameter curve");
     for (k, (t, d)) in heights.trees.iter_mut().zip(dbh).enumerate() {
         let Some(d) = d.filter(|d| *d > 0.0) else { continue };
-        let pred = a + b * d.ln();
+        let pred = curve.at(d);
         let cands: Vec<f64> = [t.from_top, t.from_crown].into_iter().flatten().collect();
         let Some(best) = cands
             .iter()
@@ -531,43 +533,130 @@ pub fn settle_with_stand_curve(
 /// Height–diameter residuals of real stands are rarely under 1.5 m.
 const STAND_CURVE_MIN_SD: f64 = 1.5;
 
-/// H = a + b ln(DBH) through (ln DBH, height, censored) rows, and the robust sd of the
-/// uncensored rows' residuals. A censored height (top not in sight) is a lower bound: one below
-/// the curve says nothing against it, one above says the curve is too low there. So, with at
-/// least three uncensored rows, the curve is the robust line through them and the bounds above
-/// it, refitted until that set settles (a censored regression in the limit of exact heights);
-/// else the bounds of hidden tops would pull the curve down. Fewer: the robust line of all.
-fn stand_curve(rows: &[(f64, f64, bool)]) -> (f64, f64, f64) {
-    let line = |keep: &dyn Fn(&(f64, f64, bool)) -> bool| {
-        let (xs, ys): (Vec<f64>, Vec<f64>) = rows.iter().filter(|r| keep(r)).map(|r| (r.0, r.1)).unzip();
-        super::curve::robust_line(&xs, &ys)
-    };
-    let exact = rows.iter().filter(|r| !r.2).count();
-    let mut fit = if exact >= 3 {
-        line(&|r| !r.2)
-    } else {
-        line(&|_| true)
-    };
-    if exact >= 3 {
-        let mut kept: Option<Vec<bool>> = None;
-        for _ in 0..20 {
-            let (a0, b0, _) = fit;
-            let keep = |r: &(f64, f64, bool)| !r.2 || r.1 > a0 + b0 * r.0;
-            let next: Vec<bool> = rows.iter().map(keep).collect();
-            if kept.as_ref() == Some(&next) {
-                break;
-            }
-            fit = line(&keep);
-            kept = Some(next);
+/// The stand's height–diameter curve, Schumacher's form (Schumacher 1939; also called
+/// Michailoff's): ln(H − 1.3) = a + b / DBH, with DBH in metres and b < 0 for a curve that
+/// levels off. It bends as stands do: among the forms compared by Mehtätalo et al. (2015,
+/// Forest Ecosystems 2:10) it is one of the two-parameter ones that saturate, where the
+/// logarithmic H = a + b ln(DBH) used before kept rising (5.4 m too high for a 70 cm tree of
+/// simulated TLS seed 11). On the simulator's Chapman–Richards curve it stays within 0.5 m
+/// from 15 to 70 cm (test below). Simulated single-scan TLS heights, seeds 11–22: mean RMSE
+/// 1.78 → 1.71 m (seed 11 1.64 → 1.16, 15 1.73 → 1.39; 12 2.50 → 2.59, 18 1.43 → 1.52); MLS
+/// seeds 11–15 0.77 → 0.78 m.
+#[derive(Clone, Copy, Debug)]
+pub struct StandCurve {
+    pub a: f64,
+    pub b: f64,
+    /// Robust sd of the exact heights about the curve (m), at least [`STAND_CURVE_MIN_SD`].
+    pub sd: f64,
+}
+
+/// Gauss–Newton steps on h = 1.3 + exp(a + b x), x = 1 / DBH, with Tukey's biweight (c = 4.685
+/// robust sd) on the residuals in metres, from (a, b); the start itself if the steps run off.
+fn refine_in_metres(xs: &[f64], hs: &[f64], start: (f64, f64)) -> StandCurve {
+    let (mut a, mut b) = start;
+    for _ in 0..30 {
+        let res: Vec<f64> = xs
+            .iter()
+            .zip(hs)
+            .map(|(x, h)| h - BREAST_HEIGHT_M - (a + b * x).exp())
+            .collect();
+        // No height is measured to better than half a metre: a scale below it would weigh out
+        // the ends of a stand that the form does not follow exactly.
+        let s = (1.4826 * super::curve::median(res.iter().map(|r| r.abs()).collect())).max(0.5);
+        let (mut saa, mut sab, mut sbb, mut ga, mut gb) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (x, r) in xs.iter().zip(&res) {
+            let u = r / (4.685 * s);
+            let w = if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
+            let e = (a + b * x).exp();
+            let (ja, jb) = (e, e * x);
+            saa += w * ja * ja;
+            sab += w * ja * jb;
+            sbb += w * jb * jb;
+            ga += w * ja * r;
+            gb += w * jb * r;
+        }
+        let det = saa * sbb - sab * sab;
+        if !(det.abs() > 1e-12) {
+            break;
+        }
+        let da = (sbb * ga - sab * gb) / det;
+        let db = (saa * gb - sab * ga) / det;
+        if !(da.is_finite() && db.is_finite()) {
+            break;
+        }
+        a += da;
+        b += db;
+        if da.abs() < 1e-9 && db.abs() < 1e-9 {
+            break;
         }
     }
-    let (a, b, _) = fit;
-    let res: Vec<f64> = rows
-        .iter()
-        .filter(|r| exact < 3 || !r.2)
-        .map(|r| (r.1 - a - b * r.0).abs())
-        .collect();
-    (a, b, (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD))
+    let (a, b) = if a.is_finite() && b.is_finite() {
+        (a, b)
+    } else {
+        start
+    };
+    StandCurve { a, b, sd: 0.0 }
+}
+
+/// Breast height (m): where the curve starts.
+const BREAST_HEIGHT_M: f64 = 1.3;
+
+impl StandCurve {
+    /// The predicted height (m) at `dbh` (m).
+    pub fn at(&self, dbh: f64) -> f64 {
+        BREAST_HEIGHT_M + (self.a + self.b / dbh).exp()
+    }
+
+    /// The curve through (DBH m, height m, censored) rows, with the robust sd of the uncensored
+    /// rows' residuals (m). A censored height (top not in sight) is a lower bound: one below
+    /// the curve says nothing against it, one above says the curve is too low there. So, with
+    /// at least three uncensored rows, the curve is the robust fit through them and the bounds
+    /// above it, refitted until that set settles (a censored regression in the limit of exact
+    /// heights); else the bounds of hidden tops would pull the curve down. Fewer: the robust
+    /// fit of all. Each fit starts as a robust line in (1 / DBH, ln(H − 1.3)) and is refined in
+    /// metres, so that a tall tree's error weighs what a short one's does (on simulated TLS
+    /// seeds 11–22 the mean height RMSE is the same either way, 1.71 m; MLS seeds 11–15 0.78
+    /// against 0.79 m).
+    fn fit(rows: &[(f64, f64, bool)]) -> StandCurve {
+        let line = |keep: &dyn Fn(&(f64, f64, bool)) -> bool| {
+            let (xs, ys): (Vec<f64>, Vec<f64>) = rows
+                .iter()
+                .filter(|r| keep(r))
+                .map(|r| (1.0 / r.0, (r.1 - BREAST_HEIGHT_M).max(0.1).ln()))
+                .unzip();
+            let (a, b, _) = super::curve::robust_line(&xs, &ys);
+            let hs: Vec<f64> = ys.iter().map(|y| BREAST_HEIGHT_M + y.exp()).collect();
+            refine_in_metres(&xs, &hs, (a, b))
+        };
+        let exact = rows.iter().filter(|r| !r.2).count();
+        let mut fit = if exact >= 3 {
+            line(&|r| !r.2)
+        } else {
+            line(&|_| true)
+        };
+        if exact >= 3 {
+            let mut kept: Option<Vec<bool>> = None;
+            for _ in 0..20 {
+                let c = fit;
+                let keep = |r: &(f64, f64, bool)| !r.2 || r.1 > c.at(r.0);
+                let next: Vec<bool> = rows.iter().map(keep).collect();
+                if kept.as_ref() == Some(&next) {
+                    break;
+                }
+                fit = line(&keep);
+                kept = Some(next);
+            }
+        }
+        let res: Vec<f64> = rows
+            .iter()
+            .filter(|r| exact < 3 || !r.2)
+            .map(|r| (r.1 - fit.at(r.0)).abs())
+            .collect();
+        StandCurve {
+            sd: (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD),
+            ..fit
+        }
+    }
 }
 
 #[cfg(test)]
@@ -620,32 +709,67 @@ mod tests {
         }
     }
 
+    /// A stand curve of Schumacher's form: 14.1 m at 15 cm, 21.4 m at 30 cm, 26.5 m at 60 cm.
+    fn schumacher(d: f64) -> f64 {
+        1.3 + (3.45 - 0.135 / d).exp()
+    }
+
+    #[test]
+    fn the_stand_curve_levels_off_as_stands_do() {
+        // Heights on a Chapman–Richards curve (the simulator's: 1.3 + 30 (1 − e^(−4.5 D))^1.2)
+        // from 15 to 45 cm; the thickest tree, 70 cm, is predicted within 0.5 m. The logarithmic
+        // curve fitted to the same trees gives 32.0 m there, 2.2 m too high (this one 29.7).
+        let cr = |d: f64| 1.3 + 30.0 * (1.0 - (-4.5 * d).exp()).powf(1.2);
+        let rows: Vec<(f64, f64, bool)> = (0..16)
+            .map(|k| {
+                let d = 0.15 + 0.02 * k as f64;
+                (d, cr(d), false)
+            })
+            .collect();
+        let fit = StandCurve::fit(&rows);
+        for d in [0.15, 0.3, 0.45, 0.7] {
+            assert!(
+                (fit.at(d) - cr(d)).abs() < 0.5,
+                "at {d}: {} vs {}",
+                fit.at(d),
+                cr(d)
+            );
+        }
+        // Heights below breast height, a single size or one tree do not break it.
+        for rows in [
+            vec![(0.2, 1.0, false); 3],
+            vec![(0.3, 20.0, false); 5],
+            vec![(0.3, 20.0, true)],
+        ] {
+            let f = StandCurve::fit(&rows);
+            assert!(f.at(0.3).is_finite() && f.at(0.3) > 1.3, "{rows:?}: {f:?}");
+        }
+    }
+
     #[test]
     fn hidden_tops_are_lower_bounds_that_do_not_pull_the_stand_curve_down() {
-        // H = 5 + 6 ln(100 D): the six thin trees' tops in sight, the six thick ones' hidden
-        // 4 m below their tops. An ordinary fit bends down to the hidden ones; the censored
-        // fit stays on the curve.
-        let curve = |d: f64| 5.0 + 6.0 * (100.0 * d).ln();
+        // The six thin trees' tops in sight, the six thick ones' hidden 4 m below their tops.
+        // An ordinary fit bends down to the hidden ones; the censored fit stays on the curve.
+        let curve = schumacher;
         let rows: Vec<(f64, f64, bool)> = (0..12)
             .map(|k| {
                 let d = 0.12 + 0.03 * k as f64;
                 let hidden = k >= 6;
-                (d.ln(), curve(d) - if hidden { 4.0 } else { 0.0 }, hidden)
+                (d, curve(d) - if hidden { 4.0 } else { 0.0 }, hidden)
             })
             .collect();
-        let (a, b, sd) = stand_curve(&rows);
+        let fit = StandCurve::fit(&rows);
         for d in [0.15f64, 0.3, 0.45] {
             assert!(
-                (a + b * d.ln() - curve(d)).abs() < 0.3,
+                (fit.at(d) - curve(d)).abs() < 0.3,
                 "at {d}: {} vs {}",
-                a + b * d.ln(),
+                fit.at(d),
                 curve(d)
             );
         }
-        assert!(sd <= STAND_CURVE_MIN_SD + 1e-9);
+        assert!(fit.sd <= STAND_CURVE_MIN_SD + 1e-9);
         let plain: Vec<(f64, f64, bool)> = rows.iter().map(|r| (r.0, r.1, false)).collect();
-        let (a0, b0, _) = stand_curve(&plain);
-        assert!(a0 + b0 * 0.45f64.ln() < curve(0.45) - 1.5);
+        assert!(StandCurve::fit(&plain).at(0.45) < curve(0.45) - 1.5);
         // A tree whose top was not in sight gets no "seen" flag however its crown ends, and
         // its lower bound below the curve gives way to the curve.
         let dbh: Vec<Option<f64>> = (0..12).map(|k| Some(0.12 + 0.03 * k as f64)).collect();
@@ -668,8 +792,8 @@ mod tests {
 
     #[test]
     fn heights_far_off_the_stand_curve_or_lower_bounds_below_it_take_the_curve() {
-        // Ten reliable trees on H = 5 + 6 ln(100 D) ± 0.3 m.
-        let curve = |d: f64| 5.0 + 6.0 * (100.0 * d).ln();
+        // Ten reliable trees on the curve ± 0.3 m.
+        let curve = schumacher;
         let mut dbh: Vec<Option<f64>> = (0..10).map(|k| Some(0.15 + 0.03 * k as f64)).collect();
         let mut trees: Vec<TreeHeight> = dbh
             .iter()
