@@ -350,7 +350,10 @@ pub fn stem_curve(
         y,
         r_seed: r0,
         dbh: ok.then_some(dbh),
-        dbh_se: ok.then_some(se),
+        dbh_se: ok.then_some(
+            se.hypot(one_view_shape_sd(arc) * dbh)
+                .hypot(SHARED_ERROR_PER_RMSE * rmse),
+        ),
         lean_deg: lean,
         slope_x: axis.bx,
         slope_y: axis.by,
@@ -727,6 +730,28 @@ pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
+/// The part of the slices' circle RMSE (m) that a DBH keeps however many slices it rests on.
+/// The slices of a stem share what the sensor and the registration did to it (each SLAM pass's
+/// offset, the range noise's bias), so the regression's standard error, which takes them as
+/// independent, shrinks where the error does not: on simulated MLS seed 11 (1.5 cm range
+/// noise, drift up to 3 cm) the DBH errors were 0.42 cm rms, with standard errors of
+/// 0.03–0.12 cm and slice RMSEs about 1.2 cm.
+const SHARED_ERROR_PER_RMSE: f64 = 0.35;
+
+/// The relative sd of a DBH (to the tape's) that an oval stem seen from one side carries, by the
+/// slices' arc coverage. Slices of one stem share its section, so their scatter (the regression's
+/// standard error) misses it: a calliper across the line of sight reads whichever width faces
+/// the scanner, and a short arc the curvature of whichever flank it sees, between b²/a and a²/b.
+/// Stem sections are oval by a few per cent (Matérn 1956, on the geometry of stem sections; the
+/// simulator draws a/b up to 1.12): single-scan TLS DBH errors on simulated
+/// seeds 11–18 were 2.5 % (rms) at arc coverage 0.3–0.5, 3.6 % at 0.2–0.3 and 5.3 % below 0.2,
+/// where the regression's standard errors were 0.13–0.16, 0.19 and 0.49 cm. Stems seen all
+/// round (arc coverage 0.9 and more, as MLS or merged scans) average their flanks: none.
+pub(crate) fn one_view_shape_sd(arc: f64) -> f64 {
+    let one_side = 0.025 + 0.03 * ((0.3 - arc) / 0.15).clamp(0.0, 1.0);
+    one_side * ((0.9 - arc) / 0.3).clamp(0.0, 1.0)
+}
+
 /// y = a + b x by iteratively reweighted least squares with Tukey's biweight (c = 4.685 robust
 /// sd); returns (a, b, standard error of a).
 pub(crate) fn robust_line(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
@@ -849,6 +874,19 @@ mod tests {
         let mut none: Vec<Stem> = Vec::new();
         remove_duplicates(&mut none);
         assert!(none.is_empty());
+    }
+
+    #[test]
+    fn a_stem_seen_from_one_side_keeps_its_sections_ovality_in_the_dbh_error() {
+        // Short arcs see one flank's curvature; half a section, a calliper's width; all round,
+        // the flanks average out.
+        assert!((one_view_shape_sd(0.1) - 0.055).abs() < 1e-12);
+        assert!((one_view_shape_sd(0.45) - 0.025).abs() < 1e-12);
+        assert_eq!(one_view_shape_sd(0.95), 0.0);
+        let arcs: Vec<f64> = (0..=20).map(|k| k as f64 * 0.05).collect();
+        for w in arcs.windows(2) {
+            assert!(one_view_shape_sd(w[1]) <= one_view_shape_sd(w[0]));
+        }
     }
 
     #[test]

@@ -326,7 +326,8 @@ pub struct Tree {
     /// Arc coverage and circular sd of the slices nearest 1.3 m.
     pub arc_coverage: Option<f64>,
     pub circular_sd: Option<f64>,
-    /// Standard error of the DBH from the slice regression (m).
+    /// Standard error of the DBH (m): the slice regression's, and for a stem seen from one side
+    /// the spread an oval section gives one view (`curve::one_view_shape_sd`).
     pub dbh_se_m: Option<f64>,
     pub top_seen: bool,
     /// Where the height comes from: `crown` (the highest voxel of the tree's segment),
