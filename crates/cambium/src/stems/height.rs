@@ -590,11 +590,13 @@ fn refine_in_metres(xs: &[f64], hs: &[f64], start: (f64, f64)) -> StandCurve {
             break;
         }
     }
-    let (a, b) = if a.is_finite() && b.is_finite() {
-        (a, b)
-    } else {
-        start
-    };
+    // Steps that ran off predict heights no row comes near.
+    let tallest = hs.iter().copied().fold(0.0, f64::max);
+    let sane = xs.iter().all(|x| {
+        let h = BREAST_HEIGHT_M + (a + b * x).exp();
+        h.is_finite() && h <= 3.0 * tallest + 10.0
+    });
+    let (a, b) = if sane { (a, b) } else { start };
     StandCurve { a, b, sd: 0.0 }
 }
 
