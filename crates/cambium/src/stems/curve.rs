@@ -752,6 +752,17 @@ pub(crate) fn one_view_shape_sd(arc: f64) -> f64 {
     one_side * ((0.9 - arc) / 0.3).clamp(0.0, 1.0)
 }
 
+/// Tukey's biweight of residual `r` at robust scale `s` (c = 4.685 s: 95 % efficiency under
+/// normal errors).
+pub(crate) fn tukey_biweight(r: f64, s: f64) -> f64 {
+    let u = r / (4.685 * s);
+    if u.abs() < 1.0 {
+        (1.0 - u * u).powi(2)
+    } else {
+        0.0
+    }
+}
+
 /// y = a + b x by iteratively reweighted least squares with Tukey's biweight (c = 4.685 robust
 /// sd); returns (a, b, standard error of a).
 pub(crate) fn robust_line(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
@@ -777,17 +788,7 @@ pub(crate) fn robust_line(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
         let res: Vec<f64> = x.iter().zip(y).map(|(u, v)| v - a - b * u).collect();
         let mad = median(res.iter().map(|r| r.abs()).collect()) * 1.4826;
         let s = mad.max(1e-4);
-        let nw: Vec<f64> = res
-            .iter()
-            .map(|r| {
-                let u = r / (4.685 * s);
-                if u.abs() < 1.0 {
-                    (1.0 - u * u).powi(2)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let nw: Vec<f64> = res.iter().map(|r| tukey_biweight(*r, s)).collect();
         if nw.iter().zip(&w).all(|(a, b)| (a - b).abs() < 1e-6) {
             break;
         }

@@ -550,24 +550,24 @@ pub struct StandCurve {
     pub sd: f64,
 }
 
-/// Gauss–Newton steps on h = 1.3 + exp(a + b x), x = 1 / DBH, with Tukey's biweight (c = 4.685
-/// robust sd) on the residuals in metres, from (a, b); the start itself if the steps run off.
+/// Gauss–Newton steps on h = 1.3 + exp(a + b x), x = 1 / DBH, with Tukey's biweight on the
+/// residuals in metres, from (a, b); the start itself if the steps run off.
 fn refine_in_metres(xs: &[f64], hs: &[f64], start: (f64, f64)) -> StandCurve {
+    let above_breast = |a: f64, b: f64, x: f64| (a + b * x).exp();
     let (mut a, mut b) = start;
     for _ in 0..30 {
         let res: Vec<f64> = xs
             .iter()
             .zip(hs)
-            .map(|(x, h)| h - BREAST_HEIGHT_M - (a + b * x).exp())
+            .map(|(x, h)| h - BREAST_HEIGHT_M - above_breast(a, b, *x))
             .collect();
         // No height is measured to better than half a metre: a scale below it would weigh out
         // the ends of a stand that the form does not follow exactly.
         let s = (1.4826 * super::curve::median(res.iter().map(|r| r.abs()).collect())).max(0.5);
         let (mut saa, mut sab, mut sbb, mut ga, mut gb) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (x, r) in xs.iter().zip(&res) {
-            let u = r / (4.685 * s);
-            let w = if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
-            let e = (a + b * x).exp();
+            let w = super::curve::tukey_biweight(*r, s);
+            let e = above_breast(a, b, *x);
             let (ja, jb) = (e, e * x);
             saa += w * ja * ja;
             sab += w * ja * jb;
@@ -593,7 +593,7 @@ fn refine_in_metres(xs: &[f64], hs: &[f64], start: (f64, f64)) -> StandCurve {
     // Steps that ran off predict heights no row comes near.
     let tallest = hs.iter().copied().fold(0.0, f64::max);
     let sane = xs.iter().all(|x| {
-        let h = BREAST_HEIGHT_M + (a + b * x).exp();
+        let h = BREAST_HEIGHT_M + above_breast(a, b, *x);
         h.is_finite() && h <= 3.0 * tallest + 10.0
     });
     let (a, b) = if sane { (a, b) } else { start };
@@ -621,13 +621,14 @@ impl StandCurve {
     /// against 0.79 m).
     fn fit(rows: &[(f64, f64, bool)]) -> StandCurve {
         let line = |keep: &dyn Fn(&(f64, f64, bool)) -> bool| {
-            let (xs, ys): (Vec<f64>, Vec<f64>) = rows
+            // Heights at or under breast height count as 10 cm above it, where the form starts.
+            let (xs, hs): (Vec<f64>, Vec<f64>) = rows
                 .iter()
                 .filter(|r| keep(r))
-                .map(|r| (1.0 / r.0, (r.1 - BREAST_HEIGHT_M).max(0.1).ln()))
+                .map(|r| (1.0 / r.0, r.1.max(BREAST_HEIGHT_M + 0.1)))
                 .unzip();
+            let ys: Vec<f64> = hs.iter().map(|h| (h - BREAST_HEIGHT_M).ln()).collect();
             let (a, b, _) = super::curve::robust_line(&xs, &ys);
-            let hs: Vec<f64> = ys.iter().map(|y| BREAST_HEIGHT_M + y.exp()).collect();
             refine_in_metres(&xs, &hs, (a, b))
         };
         let exact = rows.iter().filter(|r| !r.2).count();
