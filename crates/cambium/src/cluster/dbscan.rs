@@ -42,27 +42,32 @@ pub fn dbscan_with<const D: usize>(points: &[[f64; D]], tree: &KdTree<D>, p: &Db
         next += 1;
         label[i] = Some(c);
         stack.clear();
-        stack.extend_from_slice(&nb);
+        // A point is labelled when it is first reached and queued at most once: queueing it
+        // from every core neighbour held up to n·k entries (a dense TLS cloud's 2–8 m band,
+        // thousands of neighbours a point, took 24 GiB).
+        claim(&nb, &mut label, &visited, &mut stack, c);
         while let Some(j) = stack.pop() {
-            if label[j].is_none() {
-                label[j] = Some(c);
-            }
-            if visited[j] {
-                continue;
-            }
             visited[j] = true;
             nb.clear();
             tree.for_each_within(&points[j], p.eps, |k, _| nb.push(k));
             if nb.len() >= p.min_pts {
-                for &k in &nb {
-                    if !visited[k] || label[k].is_none() {
-                        stack.push(k);
-                    }
-                }
+                claim(&nb, &mut label, &visited, &mut stack, c);
             }
         }
     }
     label
+}
+
+/// Gives cluster `c` the points of `nb` that have none yet, queueing those not yet expanded.
+fn claim(nb: &[usize], label: &mut [Option<u32>], visited: &[bool], stack: &mut Vec<usize>, c: u32) {
+    for &k in nb {
+        if label[k].is_none() {
+            label[k] = Some(c);
+            if !visited[k] {
+                stack.push(k);
+            }
+        }
+    }
 }
 
 /// Single linkage: points closer than `dist` (transitively) share a cluster. Every point gets a
@@ -140,5 +145,67 @@ mod tests {
         assert!(dbscan(&same, &Dbscan { eps: 0.0, min_pts: 5 })
             .iter()
             .all(|&v| v == Some(0)));
+    }
+
+    /// DBSCAN as written in Ester et al. (1996): clusters grown one at a time, in order of
+    /// their first core point, each to every point density-reachable from it, by brute force.
+    fn reference(pts: &[[f64; 2]], eps: f64, min_pts: usize) -> Vec<Option<u32>> {
+        let within = |i: usize| -> Vec<usize> {
+            (0..pts.len())
+                .filter(|&j| (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]) <= eps)
+                .collect()
+        };
+        let mut label = vec![None; pts.len()];
+        let mut next = 0;
+        for i in 0..pts.len() {
+            if label[i].is_some() || within(i).len() < min_pts {
+                continue;
+            }
+            let mut queue = vec![i];
+            label[i] = Some(next);
+            while let Some(j) = queue.pop() {
+                let nb = within(j);
+                if nb.len() < min_pts {
+                    continue;
+                }
+                for k in nb {
+                    if label[k].is_none() {
+                        label[k] = Some(next);
+                        queue.push(k);
+                    }
+                }
+            }
+            next += 1;
+        }
+        label
+    }
+
+    #[test]
+    fn matches_the_definition_on_clustered_and_dense_points() {
+        let mut rng = crate::rng::Stream::new(5);
+        let mut pts = Vec::new();
+        // Blobs of mixed density, touching chains between some, and scattered noise.
+        for b in 0..12 {
+            let (cx, cy) = ((b % 4) as f64 * 1.5, (b / 4) as f64 * 1.5);
+            let n = 20 + 40 * (b % 3);
+            for _ in 0..n {
+                pts.push([cx + 0.3 * rng.normal(), cy + 0.3 * rng.normal()]);
+            }
+        }
+        for _ in 0..200 {
+            pts.push([7.0 * rng.uniform() - 1.0, 5.0 * rng.uniform() - 1.0]);
+        }
+        for (eps, min_pts) in [(0.1, 4), (0.2, 5), (0.35, 10), (0.05, 2)] {
+            let got = dbscan(&pts, &Dbscan { eps, min_pts });
+            let want = reference(&pts, eps, min_pts);
+            // The same partition: labels may be numbered alike, and here are.
+            assert_eq!(got, want, "eps {eps} min_pts {min_pts}");
+        }
+        // A blob where every point reaches every other: one cluster, each point queued once.
+        let dense: Vec<[f64; 2]> = (0..20_000)
+            .map(|_| [0.01 * rng.uniform(), 0.01 * rng.uniform()])
+            .collect();
+        let l = dbscan(&dense, &Dbscan { eps: 0.3, min_pts: 3 });
+        assert!(l.iter().all(|&v| v == Some(0)));
     }
 }
