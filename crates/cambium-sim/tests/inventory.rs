@@ -322,7 +322,7 @@ fn uls_plot_seen_from_two_flight_lines() {
         cloud.len()
     );
     // Slices find 0.46 of the stems; the trunks' cylinders most of the rest.
-    assert!(r.precision >= 0.9 && r.recall >= 0.7, "{r:?}");
+    assert!(r.precision >= 0.9 && r.recall >= 0.75, "{r:?}");
     assert!(r.dbh_rmse_cm <= 2.5, "{:?}", r.dbh);
 }
 
@@ -351,7 +351,7 @@ fn sparse_uls_stems_from_their_trunks() {
         r.dbh_bias_cm,
         cloud.len()
     );
-    assert!(r.precision >= 0.95 && r.recall >= 0.25, "{r:?}");
+    assert!(r.precision >= 0.95 && r.recall >= 0.3, "{r:?}");
     assert!(r.dbh_rmse_cm <= 3.0, "{:?}", r.dbh);
     let from_trunks = res
         .trees

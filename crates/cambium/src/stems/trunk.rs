@@ -38,6 +38,11 @@ pub struct Trunks {
     pub min_circular_sd: f64,
     /// Steepest lean (degrees).
     pub max_lean_deg: f64,
+    /// The band's points are thinned to one a voxel of this size (m) first, so that a dense
+    /// cloud's trunk (a TLS stem gives tens of thousands of points over the band, each within
+    /// DBSCAN's reach of all the others) costs what the fit needs. 1 cm leaves the simulated
+    /// ULS plots' stems as they were; 3 cm changed which foliage points lay on a cylinder.
+    pub voxel: f64,
 }
 
 impl Default for Trunks {
@@ -50,6 +55,7 @@ impl Default for Trunks {
             min_span: 2.0,
             min_circular_sd: std::f64::consts::PI / 8.0,
             max_lean_deg: 20.0,
+            voxel: 0.01,
         }
     }
 }
@@ -70,6 +76,10 @@ const STARTS: usize = 6;
 
 /// How much less closely than the plot's median a stem's cylinder may fit.
 const RMSE_SPREAD: f64 = 2.0;
+
+/// How many times the levels beneath it a level must hold to be a crown's base (5 found the
+/// same stems on the simulated ULS plots).
+const CROWN_BASE_JUMP: f64 = 3.0;
 
 /// Relative taper prior: the radius changes by this share of itself a metre, ± the second.
 const TAPER_PRIOR: (f64, f64) = (-0.035, 0.02);
@@ -101,10 +111,19 @@ pub fn trunks(
         });
         clear
     };
-    let idx: Vec<usize> = (0..cloud.len())
+    let mut keyed: Vec<([i64; 3], usize)> = (0..cloud.len())
         .filter(|&i| !ground[i] && hag[i] >= t.band.0 && hag[i] <= t.band.1)
         .filter(|&i| clear(cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]))
+        .map(|i| {
+            let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
+            (q.map(|v| (v / t.voxel).floor() as i64), i)
+        })
         .collect();
+    // Sorted by voxel, then index: the first point of each voxel is kept, deterministically.
+    keyed.par_sort_unstable();
+    keyed.dedup_by_key(|e| e.0);
+    let mut idx: Vec<usize> = keyed.into_iter().map(|(_, i)| i).collect();
+    idx.sort_unstable();
     let plan: Vec<[f64; 2]> = idx
         .iter()
         .map(|&i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
@@ -126,7 +145,7 @@ pub fn trunks(
         .flat_map_iter(|m| {
             // A cluster may hold several stems in a thicket, or a stem and a small crown:
             // cylinders are taken out one by one while they fit.
-            let mut m = m.clone();
+            let mut m = below_crown(m, hag, t);
             let mut found = Vec::new();
             for _ in 0..4 {
                 let pts: Vec<[f64; 3]> = m
@@ -148,6 +167,30 @@ pub fn trunks(
         })
         .collect();
     consistent(stems, p.fit_threshold)
+}
+
+/// A cluster's points below its crown's base: below the first half-metre level, a metre or
+/// more above the band's foot, holding over [`CROWN_BASE_JUMP`] times the median of the levels
+/// beneath it (at least two points a level). A low crown's foliage round a stem fills the
+/// neighbourhood just outside the cylinder, which the assessment takes for a cylinder drawn
+/// through foliage: on simulated ULS plots (250 pulses/m², seeds 11–15) the stems kept went
+/// from 28 % to 35 % on average, and a 43.9 cm circle through a 24.0 cm stem's crown (seed 14)
+/// went; 1500 pulses/m² seeds 11–13 44 → 49 %; the 50 m plot 70 → 84 %; precision 1.00.
+fn below_crown(m: &[usize], hag: &[f64], t: &Trunks) -> Vec<usize> {
+    let n = ((t.band.1 - t.band.0) / 0.5).ceil().max(1.0) as usize;
+    let level = |i: usize| (((hag[i] - t.band.0) / 0.5).max(0.0) as usize).min(n - 1);
+    let mut count = vec![0usize; n];
+    for &i in m {
+        count[level(i)] += 1;
+    }
+    let base = (2..n).find(|&b| {
+        let beneath = super::curve::median(count[..b].iter().map(|&c| c as f64).collect());
+        count[b] as f64 > CROWN_BASE_JUMP * beneath.max(2.0)
+    });
+    match base {
+        Some(b) => m.iter().copied().filter(|&i| level(i) < b).collect(),
+        None => m.to_vec(),
+    }
 }
 
 /// The stems whose cylinders fit about as closely as the plot's others do: at most
@@ -544,6 +587,38 @@ mod tests {
                 [2.0 + lean * (h - 1.3) + rr * a.cos(), -1.0 + rr * a.sin(), h]
             })
             .collect()
+    }
+
+    #[test]
+    fn a_low_crown_round_a_stem_is_cut_off_before_the_fit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        // 60 stem returns from 1 to 8 m, and a crown from 6.5 m: 300 foliage returns within
+        // 1.5 m of the axis, as many just outside the bark as a stem's own.
+        let mut pts = sparse_stem(&mut rng, 60);
+        for _ in 0..300 {
+            let h: f64 = rng.random_range(6.5..8.0);
+            let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let d: f64 = rng.random_range(0.15..1.5);
+            pts.push([2.0 + d * a.cos(), -1.0 + d * a.sin(), h]);
+        }
+        let cloud = PointCloud::from_xyz(&pts);
+        let hag: Vec<f64> = pts.iter().map(|q| q[2]).collect();
+        let ground = vec![false; pts.len()];
+        let (p, t) = (Inventory::uls(), Trunks::default());
+        let all: Vec<usize> = (0..pts.len()).collect();
+        let kept = below_crown(&all, &hag, &t);
+        assert!(
+            kept.iter().all(|&i| hag[i] < 6.5),
+            "the crown's levels are left out"
+        );
+        assert!(kept.len() >= 40, "{} stem returns kept", kept.len());
+        let found = trunks(&cloud, &hag, &ground, [0.0, 0.0], &p, &t, &[]);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!((found[0].dbh.unwrap() - 0.36).abs() < 0.015, "{:?}", found[0]);
+        // A stem alone keeps every point; so does an even cloud, and an empty one is empty.
+        let bare: Vec<usize> = (0..60).collect();
+        assert_eq!(below_crown(&bare, &hag, &t), bare);
+        assert!(below_crown(&[], &hag, &t).is_empty());
     }
 
     #[test]
