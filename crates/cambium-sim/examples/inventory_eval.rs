@@ -131,6 +131,10 @@ fn main() {
     if std::env::var("CALIPER").is_ok() {
         params.caliper = env("CALIPER", 1.0) > 0.0;
     }
+    if std::env::var("TRUNKS").is_ok() {
+        // `TRUNKS=1` adds the trunk look (ULS's default) to any platform, `TRUNKS=0` drops it.
+        params.trunks = (env("TRUNKS", 1.0) > 0.0).then(Default::default);
+    }
     if std::env::var("NO_SCANNER").is_ok() {
         // As `--scanner none`: the crowns' shapes alone say which tops were seen.
         params.scanners = Some(Vec::new());
