@@ -291,35 +291,41 @@ fn merged_tls_scans_are_told_from_a_single_one() {
     assert!(r.dbh.rmse < 0.013 && r.height.rmse < 1.3, "{r:?}");
 }
 
-#[test]
-fn uls_plot_seen_from_two_flight_lines() {
-    // A UAV flight at 60 m, 1500 pulses/m², over a 30 m plot and its 8 m buffer (two lines):
-    // a stem gets a few points a level through the crowns.
+/// A UAV flight at 60 m over a 30 m plot (400 stems/ha) and its `buffer` (m), inventoried with
+/// the ULS defaults and scored on the trees of the plot's 15 m circle; with the cloud's size.
+fn uls_plot(
+    seed: u64,
+    buffer: f64,
+    pulses_per_m2: Option<f64>,
+) -> (cambium::stems::InventoryResult, cambium::eval::Report, usize) {
     use cambium_sim::sensor::als::{self, AlsParams};
     let p = ForestParams {
         plot_size_m: 30.0,
-        buffer_m: 8.0,
+        buffer_m: buffer,
         density_per_ha: 400.0,
         ..ForestParams::default()
     };
-    let g = forest::generate(&p, 12);
+    let g = forest::generate(&p, seed);
     let h = g.plot_half + p.buffer_m;
-    let a = AlsParams {
-        pulse_density_per_m2: 1500.0,
-        ..AlsParams::uls()
-    };
-    let cloud = als::scan(&g.scene, &a, [-h, -h], [h, h], 12).into_cloud([0.0; 3]);
+    let mut a = AlsParams::uls();
+    if let Some(d) = pulses_per_m2 {
+        a.pulse_density_per_m2 = d;
+    }
+    let cloud = als::scan(&g.scene, &a, [-h, -h], [h, h], seed).into_cloud([0.0; 3]);
     let res = inventory(&cloud, &Inventory::uls(), &NoProgress).unwrap();
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let r = score(&res.trees, &truth, [0.0, 0.0], g.plot_half);
+    (res, r, cloud.len())
+}
+
+#[test]
+fn uls_plot_seen_from_two_flight_lines() {
+    // 1500 pulses/m² over the plot and an 8 m buffer (two lines): a stem gets a few points a
+    // level through the crowns.
+    let (_, r, n) = uls_plot(12, 8.0, Some(1500.0));
     eprintln!(
-        "ULS: P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm, height RMSE {:.2} m ({} points)",
-        r.precision,
-        r.recall,
-        r.dbh_rmse_cm,
-        r.dbh_bias_cm,
-        r.height.rmse,
-        cloud.len()
+        "ULS: P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm, height RMSE {:.2} m ({n} points)",
+        r.precision, r.recall, r.dbh_rmse_cm, r.dbh_bias_cm, r.height.rmse
     );
     // Slices find 0.46 of the stems; the trunks' cylinders most of the rest.
     assert!(r.precision >= 0.9 && r.recall >= 0.75, "{r:?}");
@@ -330,26 +336,10 @@ fn uls_plot_seen_from_two_flight_lines() {
 fn sparse_uls_stems_from_their_trunks() {
     // The simulator's default UAV flight, 250 pulses/m²: stems get 0-9 points between 1.0 and
     // 1.6 m, too few for any slice; the trunks' cylinders find some, and no false one.
-    use cambium_sim::sensor::als::{self, AlsParams};
-    let p = ForestParams {
-        plot_size_m: 30.0,
-        buffer_m: 5.0,
-        density_per_ha: 400.0,
-        ..ForestParams::default()
-    };
-    let g = forest::generate(&p, 13);
-    let h = g.plot_half + p.buffer_m;
-    let cloud = als::scan(&g.scene, &AlsParams::uls(), [-h, -h], [h, h], 13).into_cloud([0.0; 3]);
-    let res = inventory(&cloud, &Inventory::uls(), &NoProgress).unwrap();
-    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
-    let r = score(&res.trees, &truth, [0.0, 0.0], g.plot_half);
+    let (res, r, n) = uls_plot(13, 5.0, None);
     eprintln!(
-        "sparse ULS: P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm ({} points)",
-        r.precision,
-        r.recall,
-        r.dbh_rmse_cm,
-        r.dbh_bias_cm,
-        cloud.len()
+        "sparse ULS: P {:.3} R {:.3} DBH RMSE {:.2} cm bias {:.2} cm ({n} points)",
+        r.precision, r.recall, r.dbh_rmse_cm, r.dbh_bias_cm
     );
     assert!(r.precision >= 0.95 && r.recall >= 0.3, "{r:?}");
     assert!(r.dbh_rmse_cm <= 3.0, "{:?}", r.dbh);

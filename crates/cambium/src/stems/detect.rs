@@ -90,30 +90,33 @@ fn thin(
     size: f64,
     range: (f64, f64),
 ) -> Vec<[f64; 3]> {
-    let mut keyed: Vec<([i32; 3], u32)> = (0..cloud.len())
-        .filter(|&i| !ground[i] && hag[i] >= range.0 && hag[i] <= range.1)
+    let kept = (0..cloud.len()).filter(|&i| !ground[i] && hag[i] >= range.0 && hag[i] <= range.1);
+    first_per_voxel(cloud, hag, origin, size, kept)
+        .into_iter()
+        .map(|i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]])
+        .collect()
+}
+
+/// Of the points `idx`, the first (lowest index) in each voxel of `size` over (x, y in the
+/// local frame, height above ground), in the voxels' order: deterministic whatever the
+/// threads.
+pub(super) fn first_per_voxel(
+    cloud: &PointCloud,
+    hag: &[f64],
+    origin: [f64; 2],
+    size: f64,
+    idx: impl Iterator<Item = usize>,
+) -> Vec<usize> {
+    // Compact keys (12 + 4 bytes a point): the TLS band holds millions of points.
+    let mut keyed: Vec<([i32; 3], u32)> = idx
         .map(|i| {
             let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
-            (
-                [
-                    (q[0] / size).floor() as i32,
-                    (q[1] / size).floor() as i32,
-                    (q[2] / size).floor() as i32,
-                ],
-                i as u32,
-            )
+            (q.map(|v| (v / size).floor() as i32), i as u32)
         })
         .collect();
-    // Sorting by key (then index) keeps the first point of each voxel, deterministically.
     keyed.par_sort_unstable();
     keyed.dedup_by_key(|e| e.0);
-    keyed
-        .iter()
-        .map(|&(_, i)| {
-            let i = i as usize;
-            [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]]
-        })
-        .collect()
+    keyed.into_iter().map(|(_, i)| i as usize).collect()
 }
 
 fn detect_band(

@@ -111,18 +111,10 @@ pub fn trunks(
         });
         clear
     };
-    let mut keyed: Vec<([i64; 3], usize)> = (0..cloud.len())
+    let band = (0..cloud.len())
         .filter(|&i| !ground[i] && hag[i] >= t.band.0 && hag[i] <= t.band.1)
-        .filter(|&i| clear(cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]))
-        .map(|i| {
-            let q = [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]];
-            (q.map(|v| (v / t.voxel).floor() as i64), i)
-        })
-        .collect();
-    // Sorted by voxel, then index: the first point of each voxel is kept, deterministically.
-    keyed.par_sort_unstable();
-    keyed.dedup_by_key(|e| e.0);
-    let mut idx: Vec<usize> = keyed.into_iter().map(|(_, i)| i).collect();
+        .filter(|&i| clear(cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]));
+    let mut idx = super::detect::first_per_voxel(cloud, hag, origin, t.voxel, band);
     idx.sort_unstable();
     let plan: Vec<[f64; 2]> = idx
         .iter()
@@ -615,7 +607,7 @@ mod tests {
         let found = trunks(&cloud, &hag, &ground, [0.0, 0.0], &p, &t, &[]);
         assert_eq!(found.len(), 1, "{found:?}");
         assert!((found[0].dbh.unwrap() - 0.36).abs() < 0.015, "{:?}", found[0]);
-        // A stem alone keeps every point; so does an even cloud, and an empty one is empty.
+        // A stem alone, spread evenly over the band, keeps every point; no points, none.
         let bare: Vec<usize> = (0..60).collect();
         assert_eq!(below_crown(&bare, &hag, &t), bare);
         assert!(below_crown(&[], &hag, &t).is_empty());
