@@ -5,6 +5,7 @@ pub mod dbscan;
 pub mod kneedle;
 
 pub use dbscan::{dbscan, single_linkage, Dbscan};
+pub use kneedle::{k_distance_knee, kneedle};
 
 /// The members (indices) of each cluster of DBSCAN's labels, in label order; noise (`None`)
 /// is in none.
@@ -23,4 +24,3 @@ pub fn members(labels: &[Option<u32>]) -> Vec<Vec<usize>> {
     }
     m
 }
-pub use kneedle::{k_distance_knee, kneedle};
