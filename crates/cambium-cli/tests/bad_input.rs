@@ -98,6 +98,48 @@ fn header_promises_more_points_than_the_file_holds() {
 }
 
 #[test]
+fn zero_or_nan_scale_and_a_short_las14_header() {
+    let d = tempfile::tempdir().unwrap();
+    let las = make_las(d.path(), "t.las", false);
+    let good = std::fs::read(&las).unwrap();
+    // The y scale (bytes 139..147): 0 would put every point at the offset, NaN nowhere.
+    for (name, v) in [("zero.las", 0.0f64), ("nan.las", f64::NAN)] {
+        let mut bytes = good.clone();
+        bytes[139..147].copy_from_slice(&v.to_le_bytes());
+        let p = d.path().join(name);
+        std::fs::write(&p, &bytes).unwrap();
+        let err = expect_clean_failure(&p, d.path());
+        assert!(err.contains("y scale"), "{err}");
+    }
+    let mut bytes = std::fs::read(make_las(d.path(), "e.las", true)).unwrap();
+    bytes[94..96].copy_from_slice(&227u16.to_le_bytes());
+    let p = d.path().join("short14.las");
+    std::fs::write(&p, &bytes).unwrap();
+    let err = expect_clean_failure(&p, d.path());
+    assert!(err.contains("too small for LAS 1.4"), "{err}");
+}
+
+#[test]
+fn an_absurd_extent_is_refused_not_wrapped_round() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("far.xyz");
+    std::fs::write(&p, "0 0 0\n1e300 1e300 0\n").unwrap();
+    let out = d.path().join("far.laz");
+    let (i, o) = (p.to_str().unwrap(), out.to_str().unwrap());
+    for args in [
+        vec!["convert", i, o],
+        vec!["ground", i, "-o", o],
+        vec!["ground", i, "-o", o, "--ground", "smrf"],
+    ] {
+        let (code, _, err) = cambium(&args);
+        assert_ne!(code, 0, "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(err.contains("e300"), "{args:?}: {err}");
+        assert!(!out.exists());
+    }
+}
+
+#[test]
 fn absurd_point_count_is_refused_before_allocating() {
     let d = tempfile::tempdir().unwrap();
     for name in ["big.las", "big.laz"] {

@@ -70,6 +70,20 @@ impl Table {
         }
     }
 
+    /// Refuses sizes no tree has in the `dbh_m` and `height_m` columns, when present
+    /// ([`cambium::io::table::check_metres`]).
+    fn check_sizes(&self) -> anyhow::Result<()> {
+        let column = |name: &str| -> anyhow::Result<Vec<Option<f64>>> {
+            match self.col(name) {
+                Some(c) => (0..self.rows.len()).map(|r| self.num(r, c)).collect(),
+                None => Ok(Vec::new()),
+            }
+        };
+        let (d, h) = (column("dbh_m")?, column("height_m")?);
+        cambium::io::table::check_metres(&self.path, ("dbh_m", lines_of(&d)), ("height_m", lines_of(&h)))?;
+        Ok(())
+    }
+
     fn write_with(&self, out: &Path, names: &[String], values: &[Vec<Option<f64>>]) -> anyhow::Result<()> {
         cambium::io::write_atomic(out, |w| {
             let mut wr = csv::Writer::from_writer(w);
@@ -90,6 +104,13 @@ impl Table {
         })?;
         Ok(())
     }
+}
+
+/// A column's values with their line numbers (the header is line 1).
+fn lines_of(col: &[Option<f64>]) -> impl Iterator<Item = (u64, f64)> + '_ {
+    col.iter()
+        .enumerate()
+        .filter_map(|(r, v)| Some((r as u64 + 2, (*v)?)))
 }
 
 /// Add above-ground biomass, carbon and CO2e to every tree of a table (columns agb_kg,
@@ -172,8 +193,8 @@ pub fn run_biomass(a: BiomassArgs, ctx: &Ctx) -> anyhow::Result<()> {
     };
     cambium::io::table::check_metres(
         &a.table,
-        ("dbh_m", dbhs.iter().flatten().copied()),
-        ("height_m", heights.iter().flatten().copied()),
+        ("dbh_m", lines_of(&dbhs)),
+        ("height_m", lines_of(&heights)),
     )?;
     let (mut agb, mut carbon, mut co2) = (Vec::new(), Vec::new(), Vec::new());
     let mut missing = 0usize;
@@ -350,6 +371,7 @@ fn train(a: TrainArgs, ctx: &Ctx) -> anyhow::Result<()> {
         bail!("--trees must be 1 to 10000 and --folds 2 to 100");
     }
     let t = Table::read(&a.table)?;
+    t.check_sizes()?;
     let power_only = a.kind == "power";
     if power_only && a.features != ["height_m"] {
         bail!("--kind power uses height_m alone; drop --features or use --kind forest");
@@ -439,6 +461,7 @@ fn predict(a: PredictArgs, ctx: &Ctx) -> anyhow::Result<()> {
         None => DbhModel::default(),
     };
     let t = Table::read(&a.table)?;
+    t.check_sizes()?;
     cambium::io::check_writable(&a.output)?;
     let features = model.features();
     let (x, _, rows) = design(&t, &features, None)?;

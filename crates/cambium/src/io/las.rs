@@ -154,6 +154,24 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
             format!("header size {header_size} is impossible for a {size}-byte file"),
         ));
     }
+    // LAS 1.4's point counts are in its longer header (1.3's few more bytes are often left
+    // out by old writers, and hold only the waveform's offset).
+    if minor == 4 && header_size < 375 {
+        return Err(Error::format(
+            path,
+            format!("header size {header_size} is too small for LAS 1.4, whose header has 375 bytes"),
+        ));
+    }
+    // A zero or non-finite scale puts every point at the offset (or at NaN), silently.
+    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+        let (scale, offset) = (le_f64(&head, 131 + 8 * k), le_f64(&head, 155 + 8 * k));
+        if scale == 0.0 || !scale.is_finite() || !offset.is_finite() {
+            return Err(Error::format(
+                path,
+                format!("the header's {axis} scale is {scale} and offset {offset}: a coordinate is offset + scale × the stored integer, so the scale must be a non-zero number and the offset a number"),
+            ));
+        }
+    }
     if offset_to_points > size {
         return Err(Error::format(
             path,
@@ -726,8 +744,10 @@ fn choose_format(c: &PointCloud) -> u8 {
 }
 
 /// Scale and offset keeping the source's when they still fit the coordinates in i32, else
-/// millimetres with an offset at a round number below the minimum.
-fn choose_transform(c: &PointCloud, b: &Bounds) -> ([f64; 3], [f64; 3]) {
+/// millimetres with an offset at a round number below the minimum, coarsened tenfold until
+/// the extent fits. An extent that would need steps coarser than a metre (over 4 million km)
+/// is refused: LAS cannot hold it, and no survey spans it.
+fn choose_transform(c: &PointCloud, b: &Bounds) -> std::result::Result<([f64; 3], [f64; 3]), String> {
     let fits = |scale: f64, offset: f64, lo: f64, hi: f64| {
         let a = (lo - offset) / scale;
         let z = (hi - offset) / scale;
@@ -735,7 +755,7 @@ fn choose_transform(c: &PointCloud, b: &Bounds) -> ([f64; 3], [f64; 3]) {
     };
     if let Some(l) = &c.las {
         if b.is_empty() || (0..3).all(|k| fits(l.scale[k], l.offset[k], b.min[k], b.max[k])) {
-            return (l.scale, l.offset);
+            return Ok((l.scale, l.offset));
         }
     }
     let mut scale = [0.001; 3];
@@ -745,10 +765,19 @@ fn choose_transform(c: &PointCloud, b: &Bounds) -> ([f64; 3], [f64; 3]) {
             offset[k] = (b.min[k] / 1000.0).floor() * 1000.0;
             while !fits(scale[k], offset[k], b.min[k], b.max[k]) {
                 scale[k] *= 10.0;
+                if scale[k] > 1.0 {
+                    return Err(format!(
+                        "the points span {:.3e} m along {} ({:.3e} to {:.3e}): a LAS file cannot hold that extent to a metre; crop the cloud",
+                        b.max[k] - b.min[k],
+                        ["x", "y", "z"][k],
+                        b.min[k],
+                        b.max[k]
+                    ));
+                }
             }
         }
     }
-    (scale, offset)
+    Ok((scale, offset))
 }
 
 fn extra_bytes_vlr(extra: &[ExtraColumn]) -> las::Vlr {
@@ -828,7 +857,7 @@ pub fn write(
     let err = |e: las::Error| Error::format(path, format!("LAS writer: {e}"));
     let bounds = cloud.bounds();
     let format = choose_format(cloud);
-    let (scale, offset) = choose_transform(cloud, &bounds);
+    let (scale, offset) = choose_transform(cloud, &bounds).map_err(|e| Error::format(path, e))?;
     let mut version = cloud.las.as_ref().map(|l| l.version).unwrap_or((1, 2));
     let min_minor = match format {
         0..=3 => 0,
@@ -1053,7 +1082,11 @@ mod tests {
     #[test]
     fn transform_grows_scale_for_huge_extents() {
         let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e8, 1.0, 1.0]]);
-        let (s, _) = choose_transform(&c, &c.bounds());
+        let (s, _) = choose_transform(&c, &c.bounds()).unwrap();
         assert!(s[0] >= 0.01 && s[1] == 0.001);
+        // Beyond what LAS can hold to a metre: refused, naming the axis.
+        let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1.0, 1e300, 1.0]]);
+        let e = choose_transform(&c, &c.bounds()).unwrap_err();
+        assert!(e.contains("along y"), "{e}");
     }
 }

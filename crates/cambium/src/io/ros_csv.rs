@@ -84,8 +84,20 @@ fn num(path: &Path, line: u64, row: &[&str], k: usize, name: &str) -> Result<f64
     let s = row
         .get(k)
         .ok_or_else(|| Error::line(path, line, format!("missing column '{name}'")))?;
-    s.parse::<f64>()
-        .map_err(|_| Error::line(path, line, format!("'{s}' in column '{name}' is not a number")))
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        // A NaN pose or time would travel silently into every point projected with it.
+        Ok(_) => Err(Error::line(
+            path,
+            line,
+            format!("'{s}' in column '{name}': expected a finite number"),
+        )),
+        Err(_) => Err(Error::line(
+            path,
+            line,
+            format!("'{s}' in column '{name}' is not a number"),
+        )),
+    }
 }
 
 /// Times: `%time` (ns) or `field.header.stamp` (ns), else a `time` column in seconds.
@@ -129,6 +141,8 @@ pub fn read_scans(path: &Path) -> Result<Vec<LaserScan>> {
             None => 0.0,
         };
         let range_max = match rmax {
+            // Some drivers write an unbounded range as inf.
+            Some(k) if row.get(k).is_some_and(|v| v.trim().eq_ignore_ascii_case("inf")) => f64::INFINITY,
             Some(k) => num(path, line, row, k, "field.range_max")?,
             None => f64::INFINITY,
         };
@@ -235,6 +249,9 @@ pub fn pose_at(poses: &[Pose2], t: f64) -> Option<Pose2> {
     if t < first.time || t > last.time {
         return None;
     }
+    if poses.len() == 1 {
+        return Some(Pose2 { time: t, ..*first });
+    }
     let k = poses.partition_point(|p| p.time <= t).clamp(1, poses.len() - 1);
     let (a, b) = (poses[k - 1], poses[k]);
     let span = b.time - a.time;
@@ -292,5 +309,12 @@ mod tests {
         assert!(e.contains("field.angle_increment"), "{e}");
         let bad = tmp("time,x,y\n0,0,0\n");
         assert!(read_poses(bad.path()).unwrap_err().to_string().contains("'yaw'"));
+        // A NaN pose is refused by its line; a single pose is its own interpolation.
+        let bad = tmp("time,x,y,yaw\n0,0,0,0\n1,nan,0,0\n");
+        let e = read_poses(bad.path()).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("'x'"), "{e}");
+        let one = read_poses(tmp("time,x,y,yaw\n2,5,6,0.5\n").path()).unwrap();
+        assert_eq!(pose_at(&one, 2.0).map(|p| (p.x, p.y)), Some((5.0, 6.0)));
+        assert!(pose_at(&one, 2.5).is_none());
     }
 }

@@ -52,8 +52,10 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
     let ih = find(&["height_m", "height", "h_m"]);
     let iid = find(&["tree_id", "id", "object_id"]);
     let mut out = Vec::new();
+    let mut lines = Vec::new();
     for (k, rec) in rd.records().enumerate() {
         let line = k as u64 + 2;
+        lines.push(line);
         let rec = rec.map_err(|e| Error::line(path, line, e.to_string()))?;
         let num = |i: usize, name: &str| -> Result<Option<f64>> {
             let s = rec.get(i).unwrap_or("").trim();
@@ -81,27 +83,41 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
     let name = |i: Option<usize>| i.map_or("", |i| &cols[i]).to_string();
     check_metres(
         path,
-        (&name(idbh), out.iter().filter_map(|t| t.dbh_m)),
-        (&name(ih), out.iter().filter_map(|t| t.height_m)),
+        (
+            &name(idbh),
+            lines.iter().zip(&out).filter_map(|(l, t)| Some((*l, t.dbh_m?))),
+        ),
+        (
+            &name(ih),
+            lines
+                .iter()
+                .zip(&out)
+                .filter_map(|(l, t)| Some((*l, t.height_m?))),
+        ),
     )?;
     Ok(out)
 }
 
-/// Refuses a table whose diameters (`dbh`: column name, values) have a median over 3 m or whose
-/// heights have one over 130 m. A field inventory's diameters are often in centimetres and its
-/// heights sometimes in feet: the numbers would pass, and every figure would be off by 100 or 3.3.
+/// Refuses a table whose diameters (`dbh`: column name, (line, value) pairs) have a median
+/// over 3 m or whose heights have one over 130 m: a field inventory's diameters are often in
+/// centimetres and its heights sometimes in feet, and the numbers would pass with every figure
+/// off by 100 or 3.3. Then refuses, naming its line, any one value no tree has: a negative one
+/// (a "-9999 means missing" code), a diameter over 15 m or a height over 150 m (the widest
+/// stems measured are about 12 m across, the tallest tree 116 m).
 pub fn check_metres(
     path: &Path,
-    dbh: (&str, impl IntoIterator<Item = f64>),
-    height: (&str, impl IntoIterator<Item = f64>),
+    dbh: (&str, impl IntoIterator<Item = (u64, f64)>),
+    height: (&str, impl IntoIterator<Item = (u64, f64)>),
 ) -> Result<()> {
-    let median = |v: &mut Vec<f64>| {
-        v.retain(|x| *x > 0.0);
+    let median = |v: &[(u64, f64)]| {
+        let mut v: Vec<f64> = v.iter().map(|p| p.1).filter(|x| *x > 0.0).collect();
         v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied()
+        // The lower median: of two values, one absurd row is then named by its line.
+        v.get(v.len().saturating_sub(1) / 2).copied()
     };
     let (dbh_col, dbh) = dbh;
-    if let Some(m) = median(&mut dbh.into_iter().collect()).filter(|m| *m > 3.0) {
+    let dbh: Vec<(u64, f64)> = dbh.into_iter().collect();
+    if let Some(m) = median(&dbh).filter(|m| *m > 3.0) {
         return Err(Error::format(
             path,
             format!(
@@ -111,7 +127,8 @@ pub fn check_metres(
         ));
     }
     let (h_col, height) = height;
-    if let Some(m) = median(&mut height.into_iter().collect()).filter(|m| *m > 130.0) {
+    let height: Vec<(u64, f64)> = height.into_iter().collect();
+    if let Some(m) = median(&height).filter(|m| *m > 130.0) {
         return Err(Error::format(
             path,
             format!(
@@ -119,6 +136,39 @@ pub fn check_metres(
                  metres, not feet or decimetres"
             ),
         ));
+    }
+    for (col, values, max, what) in [
+        (
+            dbh_col,
+            &dbh,
+            15.0,
+            "wider than any stem (the widest are about 12 m across)",
+        ),
+        (
+            h_col,
+            &height,
+            150.0,
+            "taller than any tree (the tallest measured is 116 m)",
+        ),
+    ] {
+        for &(line, v) in values {
+            if v < 0.0 {
+                return Err(Error::line(
+                    path,
+                    line,
+                    format!(
+                        "{col} is {v}: no tree has a negative size (leave a missing value empty or write NA)"
+                    ),
+                ));
+            }
+            if v > max {
+                return Err(Error::line(
+                    path,
+                    line,
+                    format!("{col} is {v}, {what}: values are read in metres"),
+                ));
+            }
+        }
     }
     Ok(())
 }
@@ -165,5 +215,12 @@ mod tests {
         std::fs::write(&p, "x,y,dbh_m,height\n1,2,0.3,150\n3,4,0.2,140\n").unwrap();
         let e = read_trees(&p).unwrap_err().to_string();
         assert!(e.contains("'height'") && e.contains("feet"), "{e}");
+        // One absurd row among sane ones, and a missing-value code: refused, naming the line.
+        std::fs::write(&p, "x,y,dbh_m,height_m\n1,2,0.3,20\n3,4,0.2,5000\n5,6,0.25,18\n").unwrap();
+        let e = read_trees(&p).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("taller than any tree"), "{e}");
+        std::fs::write(&p, "x,y,dbh_m\n1,2,0.3\n3,4,-9999\n").unwrap();
+        let e = read_trees(&p).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("negative"), "{e}");
     }
 }

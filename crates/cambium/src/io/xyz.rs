@@ -63,6 +63,8 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
         let line = data[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
         Error::line(path, line as u64, "not UTF-8 text")
     })?;
+    // Spreadsheets save CSV with a byte-order mark, which would stick to the first column's name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     // First meaningful line: header or data.
     let mut offset = 0usize;
     let mut line_no = 0u64;
@@ -226,6 +228,29 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     for (k, v) in columns.into_iter().enumerate() {
         let as_u8 = |v: &[f64]| v.iter().map(|&x| x as u8).collect::<Vec<u8>>();
         let as_u16 = |v: &[f64]| v.iter().map(|&x| x as u16).collect::<Vec<u16>>();
+        // A LAS attribute holds whole numbers in a range: a column that does not (an intensity
+        // scaled to 0–1, a class of 2.5) would be truncated; it stays as it is, an extra column.
+        let range = match cols[k] {
+            Col::Intensity | Col::SourceId | Col::Nir => Some(u16::MAX as f64),
+            Col::Class | Col::Return | Col::NumReturns | Col::UserData | Col::Flags => Some(u8::MAX as f64),
+            _ => None,
+        };
+        if let Some(max) = range {
+            if let Some(i) = v
+                .iter()
+                .position(|&x| !(x.fract() == 0.0 && (0.0..=max).contains(&x)))
+            {
+                tracing::warn!(
+                    "{}: column '{}' holds {} at data row {}, not a whole number from 0 to {max}: kept as an extra column, not as the LAS attribute",
+                    path.display(),
+                    names[k],
+                    v[i],
+                    i + 1
+                );
+                extra.push(Some(ExtraColumn::new(names[k].clone(), ScalarType::F64, v)));
+                continue;
+            }
+        }
         match cols[k] {
             Col::X => cloud.x = v,
             Col::Y => cloud.y = v,
@@ -367,6 +392,24 @@ mod tests {
         assert_eq!(c.x, vec![1.0, 5.0]);
         assert_eq!(c.intensity, Some(vec![4, 8]));
         assert_eq!(c.extra("dbh").unwrap().values, vec![0.5, 0.25]);
+    }
+
+    #[test]
+    fn a_byte_order_mark_and_attributes_las_cannot_hold() {
+        // A spreadsheet's BOM; an intensity scaled to 0-1 and a class of 2.5 stay as they are.
+        let f =
+            tmp("\u{feff}x,y,z,intensity,classification,return_number\n1,2,3,0.5,2,1\n4,5,6,0.25,2.5,2\n");
+        let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
+        assert_eq!(c.x, vec![1.0, 4.0]);
+        assert_eq!(c.intensity, None);
+        assert_eq!(c.extra("intensity").unwrap().values, vec![0.5, 0.25]);
+        assert_eq!(c.classification, None);
+        assert_eq!(c.extra("classification").unwrap().values, vec![2.0, 2.5]);
+        assert_eq!(c.return_number, Some(vec![1, 2]));
+        // A class of 300 does not fit LAS's byte either; 2.0 is a whole number.
+        let f = tmp("x y z classification\n1 2 3 2.0\n4 5 6 300\n");
+        let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
+        assert!(c.classification.is_none() && c.extra("classification").is_some());
     }
 
     #[test]

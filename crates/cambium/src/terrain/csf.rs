@@ -131,7 +131,9 @@ pub fn csf_ground(cloud: &PointCloud, p: &Csf) -> Result<Vec<bool>, GroundError>
     // Two particles of margin on each side, as the reference implementation.
     let ox = x0 - 2.0 * res;
     let oy = y0 - 2.0 * res;
-    let particles = (((x1 - x0) / res).floor() as u128 + 5) * (((y1 - y0) / res).floor() as u128 + 5);
+    // Saturating: an absurd extent (1e300 m) must be refused, not wrap round to a small grid.
+    let span = |d: f64| ((d / res).floor() as u128).saturating_add(5);
+    let particles = span(x1 - x0).saturating_mul(span(y1 - y0));
     if particles > MAX_PARTICLES as u128 {
         return Err(GroundError::TooLarge {
             width: x1 - x0,
@@ -695,11 +697,14 @@ mod tests {
             .is_empty());
         let one = PointCloud::from_xyz(&[[1.0, 2.0, 3.0]]);
         assert_eq!(csf_ground(&one, &Csf::default()).unwrap(), vec![true]);
-        let far = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e7, 1e7, 0.0]]);
-        assert!(matches!(
-            csf_ground(&far, &Csf::default()),
-            Err(GroundError::TooLarge { .. })
-        ));
+        // 1e300 m once wrapped the particle count round to a small grid and indexed past it.
+        for d in [1e7, 1e300] {
+            let far = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [d, d, 0.0]]);
+            assert!(matches!(
+                csf_ground(&far, &Csf::default()),
+                Err(GroundError::TooLarge { .. })
+            ));
+        }
         let nan = PointCloud::from_xyz(&[[f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0]]);
         assert_eq!(csf_ground(&nan, &Csf::default()).unwrap(), vec![false, true]);
     }

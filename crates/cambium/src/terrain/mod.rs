@@ -29,7 +29,7 @@ pub enum Ground {
 /// Why ground cannot be classified.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GroundError {
-    #[error("the cloud spans {width:.0} m × {height:.0} m: a {res} m grid would need {cells} cells (at most {max}); use a coarser {option} or crop the cloud")]
+    #[error("the cloud spans {} m × {} m: a {res} m grid would need {} cells (at most {max}); use a coarser {option} or crop the cloud", round(*.width), round(*.height), round(*.cells as f64))]
     TooLarge {
         width: f64,
         height: f64,
@@ -41,6 +41,15 @@ pub enum GroundError {
     },
     #[error("{0}")]
     Parameter(String),
+}
+
+/// A whole number as people write it, in powers of ten when it is absurdly large.
+fn round(v: f64) -> String {
+    if v.abs() < 1e12 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2e}")
+    }
 }
 
 impl Default for Ground {

@@ -102,7 +102,9 @@ pub fn smrf_ground(cloud: &PointCloud, p: &Smrf) -> Result<Vec<bool>, GroundErro
         y1 = y1.max(cloud.y[i]);
     }
     let c = p.cell_m;
-    let cells = (((x1 - x0) / c).floor() as u128 + 1) * (((y1 - y0) / c).floor() as u128 + 1);
+    // Saturating: an absurd extent must be refused, not wrap round to a small grid.
+    let span = |d: f64| ((d / c).floor() as u128).saturating_add(1);
+    let cells = span(x1 - x0).saturating_mul(span(y1 - y0));
     if cells > MAX_CELLS as u128 {
         return Err(GroundError::TooLarge {
             width: x1 - x0,
@@ -373,5 +375,10 @@ mod tests {
         let e = smrf_ground(&c, &p).unwrap_err();
         assert!(e.to_string().contains("--smrf-cell"), "{e}");
         assert!(smrf_ground(&c, &Smrf { cell_m: 0.0, ..p }).is_err());
+        let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0], [1e300, 1e300, 0.0]]);
+        assert!(smrf_ground(&c, &p)
+            .unwrap_err()
+            .to_string()
+            .contains("--smrf-cell"));
     }
 }
