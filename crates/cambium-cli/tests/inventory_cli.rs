@@ -98,6 +98,36 @@ fn simulate_inventory_eval_round() {
     assert!(r["recall"].as_f64().unwrap() >= 0.7, "{out}");
     assert!(r["dbh_rmse_cm"].as_f64().unwrap() < 3.0, "{out}");
     assert!(plots.join("dbh.svg").exists() && plots.join("stem_map.svg").exists());
+    // A plot given in other coordinates, or as NaN, is refused with the reason.
+    let (code, _, err) = cambium(&[
+        "eval",
+        "--detected",
+        s(&trees),
+        "--reference",
+        s(&d.path().join("plot_truth.csv")),
+        "--plot-center",
+        "500000,0",
+        "--plot-radius",
+        "12",
+    ]);
+    assert!(
+        code != 0 && err.contains("no reference tree lies within"),
+        "{err}"
+    );
+    for (centre, says) in [("500000,0", "outside the cloud"), ("nan,0", "finite")] {
+        let (code, _, err) = cambium(&[
+            "inventory",
+            s(&laz),
+            "-o",
+            s(&d.path().join("far.csv")),
+            "--plot-center",
+            centre,
+            "--plot-radius",
+            "12",
+        ]);
+        assert!(code != 0 && err.contains(says), "{centre}: {err}");
+        assert!(!d.path().join("far.csv").exists());
+    }
     // The labelled cloud has ground and stem classes and tree ids.
     let (_, out, _) = cambium(&["info", s(&cloud_out), "--json"]);
     let j: serde_json::Value = serde_json::from_str(&out).unwrap();

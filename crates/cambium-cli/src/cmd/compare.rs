@@ -247,8 +247,8 @@ pub struct ProfileArgs {
 
 fn xy(s: &str, what: &str) -> anyhow::Result<[f64; 2]> {
     let v = cambium::filter::parse_numbers(s).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
-    if v.len() != 2 {
-        bail!("{what}: expected x,y");
+    if v.len() != 2 || !v.iter().all(|c| c.is_finite()) {
+        bail!("{what}: expected two finite numbers x,y, got '{s}'");
     }
     Ok([v[0], v[1]])
 }

@@ -45,14 +45,17 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let refr = cambium::io::table::read_trees(&a.reference)?;
     let plot = match (&a.plot_center, a.plot_radius) {
         (Some(c), Some(r)) => {
-            let v: Vec<f64> = c
-                .split(',')
-                .map(|t| t.trim().parse::<f64>())
-                .collect::<Result<_, _>>()?;
-            if v.len() != 2 {
-                bail!("--plot-center: expected x,y");
+            let (x, y) = super::pair(c, "--plot-center")?;
+            if !(r > 0.0 && r.is_finite()) {
+                bail!("--plot-radius must be a positive number of metres, got {r}");
             }
-            Some((v[0], v[1], r))
+            if !refr.iter().any(|t| (t.x - x).hypot(t.y - y) <= r) {
+                bail!(
+                    "{}: no reference tree lies within {r} m of {x},{y}: give the plot in the reference's coordinates",
+                    a.reference.display()
+                );
+            }
+            Some((x, y, r))
         }
         (None, None) => None,
         _ => bail!("--plot-center and --plot-radius go together"),

@@ -92,18 +92,6 @@ pub struct Args {
     pub io: InputArgs,
 }
 
-fn pair(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("{what}: expected two numbers a,b, got '{s}'"))?;
-    if v.len() != 2 {
-        bail!("{what}: expected two numbers a,b, got '{s}'");
-    }
-    Ok((v[0], v[1]))
-}
-
 pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let platform: Platform = a.platform.parse().map_err(anyhow::Error::msg)?;
     let mut p = Inventory::for_platform(platform);
@@ -127,7 +115,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         p.oval_min_arc = None;
     }
     if let Some(b) = &a.band {
-        let (lo, hi) = pair(b, "--band")?;
+        let (lo, hi) = super::pair(b, "--band")?;
         if !(lo >= 0.0 && hi > lo + 0.05 && hi < 10.0) {
             bail!("--band: expected 0 ≤ lo < hi < 10 m, got {lo},{hi}");
         }
@@ -157,7 +145,7 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     }
     let plot = match (&a.plot_center, a.plot_radius) {
         (Some(c), Some(r)) => {
-            let (x, y) = pair(c, "--plot-center")?;
+            let (x, y) = super::pair(c, "--plot-center")?;
             if !(r > 0.0) {
                 bail!("--plot-radius must be positive");
             }
@@ -181,6 +169,19 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     let t_read = t0.elapsed().as_secs_f64();
     if cloud.is_empty() {
         bail!("{}: the cloud has no points", a.input.display());
+    }
+    if let Some(c) = &plot {
+        // A plot given in another frame (local instead of the file's CRS) would yield an empty
+        // table and no hint why.
+        let b = cloud.bounds();
+        let dx = (b.min[0] - c.x).max(c.x - b.max[0]).max(0.0);
+        let dy = (b.min[1] - c.y).max(c.y - b.max[1]).max(0.0);
+        if dx.hypot(dy) >= c.r {
+            bail!(
+                "--plot-center {},{} with --plot-radius {} lies outside the cloud (x {:.2} to {:.2}, y {:.2} to {:.2}): give the centre in the cloud's coordinates",
+                c.x, c.y, c.r, b.min[0], b.max[0], b.min[1], b.max[1]
+            );
+        }
     }
     if a.intensity_weights {
         let Some(int) = &cloud.intensity else {

@@ -119,6 +119,13 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     }
     let m = method(&a.method)?;
     let heading = a.heading;
+    if heading.is_some_and(|h| !h.is_finite()) || !(a.heading_tol > 0.0 && a.heading_tol <= 180.0) {
+        bail!(
+            "--heading must be a finite angle in degrees and --heading-tol 0 to 180°, got {} and {}",
+            heading.map_or("none".to_string(), |h| h.to_string()),
+            a.heading_tol
+        );
+    }
     let prior_at = |xy: Option<(f64, f64)>, r: f64| {
         xy.map(|(x, y)| Prior {
             x,

@@ -14,6 +14,19 @@ pub mod locate;
 pub mod scan2d;
 pub mod simulate;
 
+/// Two finite numbers `a,b` (a point or a range) from an option's value.
+pub fn pair(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("{what}: expected two numbers a,b, got '{s}'"))?;
+    if v.len() != 2 || !v.iter().all(|x| x.is_finite()) {
+        anyhow::bail!("{what}: expected two finite numbers a,b, got '{s}'");
+    }
+    Ok((v[0], v[1]))
+}
+
 /// What every subcommand is told about the session.
 pub struct Ctx {
     pub quiet: bool,

@@ -145,9 +145,9 @@ pub fn register(reference: &[[f64; 3]], moving: &[[f64; 3]], p: &Icp) -> Result<
     if moving.len() < 3 {
         return Err(RegisterError::TooFewPoints("moving", moving.len()));
     }
-    if !(p.max_distance_m > 0.0) || p.sample < 3 || p.max_iterations == 0 {
+    if !(p.max_distance_m > 0.0) || p.sample < 3 || p.max_iterations == 0 || !(p.tolerance >= 0.0) {
         return Err(RegisterError::Parameter(
-            "ICP needs max distance > 0, a sample of ≥ 3 points and ≥ 1 iteration".into(),
+            "ICP needs max distance > 0, a sample of ≥ 3 points, ≥ 1 iteration and a tolerance ≥ 0".into(),
         ));
     }
     // The centred frame: the reference's centroid at the origin.

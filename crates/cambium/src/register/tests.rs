@@ -161,6 +161,18 @@ fn icp_with_scale_and_bad_inputs() {
         register(&reference[..2], &moving, &Icp::default()),
         Err(RegisterError::TooFewPoints("reference", 2))
     ));
+    // A NaN tolerance would never be met nor fail: refused with the other parameters.
+    assert!(matches!(
+        register(
+            &reference,
+            &moving,
+            &Icp {
+                tolerance: f64::NAN,
+                ..Icp::default()
+            }
+        ),
+        Err(RegisterError::Parameter(_))
+    ));
     let far: Vec<[f64; 3]> = moving.iter().map(|p| [p[0] + 1000.0, p[1], p[2]]).collect();
     assert!(matches!(
         register(&reference, &far, &Icp::default()),
