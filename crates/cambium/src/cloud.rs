@@ -347,6 +347,9 @@ pub struct PointCloud {
     pub crs: Option<Crs>,
     /// Present when the cloud came from LAS/LAZ.
     pub las: Option<LasLayout>,
+    /// Where each scan of the cloud was taken from, in the cloud's frame, when the file says
+    /// (E57 scan poses); the points' `point_source_id` is then their scan's number, from 1.
+    pub scan_origins: Vec<[f64; 3]>,
 }
 
 impl PointCloud {
@@ -440,6 +443,7 @@ impl PointCloud {
             rgb: pick_opt(&self.rgb, idx),
             nir: pick_opt(&self.nir, idx),
             waveform: pick_opt(&self.waveform, idx),
+            scan_origins: self.scan_origins.clone(),
             extra: self
                 .extra
                 .iter()
@@ -500,7 +504,8 @@ impl PointCloud {
     }
 
     /// Appends `other`'s points. Columns present in only one side are filled with zeros (extra
-    /// columns: matched by name). The CRS and LAS layout of `self` are kept.
+    /// columns: matched by name). The CRS and LAS layout of `self` are kept; scan origins are
+    /// appended, `other`'s scan numbers renumbered after `self`'s.
     pub fn append(&mut self, other: &PointCloud) {
         let n0 = self.len();
         let n1 = other.len();
@@ -531,6 +536,14 @@ impl PointCloud {
         merge(&mut self.rgb, &other.rgb, n0, n1);
         merge(&mut self.nir, &other.nir, n0, n1);
         merge(&mut self.waveform, &other.waveform, n0, n1);
+        // The appended scans keep their origins; their points' scan numbers follow self's.
+        if let Some(ids) = &mut self.point_source_id {
+            if !other.scan_origins.is_empty() {
+                let shift = self.scan_origins.len() as u16;
+                ids[n0..].iter_mut().for_each(|i| *i = i.saturating_add(shift));
+            }
+        }
+        self.scan_origins.extend_from_slice(&other.scan_origins);
         for c in &mut self.extra {
             match other.extra(&c.name) {
                 Some(o) => c.values.extend_from_slice(&o.values),

@@ -73,6 +73,9 @@ pub struct FileInfo {
     /// Points per unit area of the 1 × 1 cells that hold at least one point.
     pub density_covered_per_m2: Option<f64>,
     pub covered_area_m2: Option<f64>,
+    /// Where each scan was taken from (E57 scan poses), in the file's frame.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub scan_origins: Vec<[f64; 3]>,
     /// Set when the points read disagree with the header (a warning, not an error).
     pub warnings: Vec<String>,
 }
@@ -177,6 +180,7 @@ pub fn info(
         density_per_m2: None,
         density_covered_per_m2: None,
         covered_area_m2: None,
+        scan_origins: Vec::new(),
         warnings: Vec::new(),
     };
     let mut pass = Pass::default();
@@ -231,8 +235,9 @@ pub fn info(
                 out.attributes = attribute_names(&empty);
             }
         }
-        Format::Ply | Format::Text => {
+        Format::Ply | Format::Text | Format::E57 => {
             let c = io::read(path, opts, progress)?;
+            out.scan_origins = c.scan_origins.clone();
             out.point_count = c.len() as u64;
             out.bounds = (!c.is_empty()).then(|| c.bounds().into());
             out.attributes = attribute_names(&c);

@@ -83,6 +83,14 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         );
     }
     line("attributes", info.attributes.join(" "));
+    if !info.scan_origins.is_empty() {
+        let v: Vec<String> = info
+            .scan_origins
+            .iter()
+            .map(|o| format!("({:.3}, {:.3}, {:.3})", o[0], o[1], o[2]))
+            .collect();
+        line("scans (origins)", format!("{}: {}", v.len(), v.join(" ")));
+    }
     if let Some(cc) = &info.classification_counts {
         let v: Vec<String> = cc.iter().map(|(k, n)| format!("{k}:{n}")).collect();
         line("classes", v.join(" "));

@@ -7,7 +7,7 @@ use cambium::stems::{self, Inventory, Platform, PlotCircle};
 use std::path::PathBuf;
 
 /// Find every tree of a plot with its position (stem centre at 1.3 m), DBH and height, from a
-/// raw, unclassified LAS/LAZ/PLY/XYZ cloud of a terrestrial scan, a mobile (SLAM) cloud or UAV
+/// raw, unclassified LAS/LAZ/E57/PLY/XYZ cloud of a terrestrial scan, a mobile (SLAM) cloud or UAV
 /// LiDAR.
 ///
 /// Ground by CSF, heights above a TIN, stems found in a breast-height band by DBSCAN and circle
@@ -76,8 +76,9 @@ pub struct Args {
     #[arg(long)]
     pub intensity_weights: bool,
     /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top
-    /// counts as seen only where the scanner saw open space above it. By default a single
-    /// scan's position is found where its stems' lit sides face; `none` turns the test off.
+    /// counts as seen only where the scanner saw open space above it. By default the positions
+    /// are an E57 file's scan poses, else a single scan's position is found where its stems'
+    /// lit sides face; `none` turns the test off.
     #[arg(long, allow_hyphen_values = true)]
     pub scanner: Vec<String>,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.

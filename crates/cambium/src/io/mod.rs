@@ -6,6 +6,7 @@
 //! format comes from the extension. Every writer is atomic (see [`atomic`]).
 
 pub mod atomic;
+pub mod e57;
 pub mod error;
 pub mod geojson;
 pub mod geotiff;
@@ -43,6 +44,8 @@ pub enum Format {
     Laz,
     Ply,
     Text,
+    /// Read only.
+    E57,
 }
 
 impl Format {
@@ -52,6 +55,7 @@ impl Format {
             Format::Laz => "LAZ",
             Format::Ply => "PLY",
             Format::Text => "text",
+            Format::E57 => "E57",
         }
     }
 
@@ -63,6 +67,7 @@ impl Format {
             "laz" => Format::Laz,
             "ply" => Format::Ply,
             "xyz" | "txt" | "csv" | "pts" | "asc" => Format::Text,
+            "e57" => Format::E57,
             _ => return None,
         })
     }
@@ -98,6 +103,8 @@ pub fn detect(path: &Path) -> Result<Format> {
         }
     } else if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") {
         Format::Ply
+    } else if head.starts_with(b"ASTM-E57") {
+        Format::E57
     } else if looks_like_text(head) {
         Format::Text
     } else {
@@ -109,7 +116,7 @@ pub fn detect(path: &Path) -> Result<Format> {
             .join(" ");
         return Err(Error::format(
             path,
-            format!("unknown format: the file starts with bytes {shown}, not LAS/LAZ ('LASF'), PLY ('ply') or text"),
+            format!("unknown format: the file starts with bytes {shown}, not LAS/LAZ ('LASF'), PLY ('ply'), E57 ('ASTM-E57') or text"),
         ));
     };
     match (by_name, found) {
@@ -121,6 +128,10 @@ pub fn detect(path: &Path) -> Result<Format> {
         (Some(Format::Ply), f) if f != Format::Ply => Err(Error::format(
             path,
             "the name says PLY but the file does not start with 'ply'",
+        )),
+        (Some(Format::E57), f) if f != Format::E57 => Err(Error::format(
+            path,
+            "the name says E57 but the file does not start with 'ASTM-E57'",
         )),
         _ => Ok(found),
     }
@@ -165,6 +176,7 @@ pub fn read(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Result<
         Format::Las | Format::Laz => las::read_with(path, opts.minimal, progress)?,
         Format::Ply => ply::read(path, progress)?,
         Format::Text => xyz::read(path, &opts.text, progress)?,
+        Format::E57 => e57::read(path, progress)?,
     };
     if opts.minimal && !matches!(format, Format::Las | Format::Laz) {
         cloud.keep_only_xyz_intensity_time();
@@ -188,11 +200,20 @@ pub struct WriteOptions {
 
 /// Writes a point cloud in the format its extension names, atomically.
 pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dyn Progress) -> Result<()> {
-    let Some(format) = Format::from_extension(path) else {
-        return Err(Error::unsupported(
-            path,
-            "unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
-        ));
+    let format = match Format::from_extension(path) {
+        Some(Format::E57) => {
+            return Err(Error::unsupported(
+                path,
+                "cambium reads E57 but does not write it: use .las, .laz, .ply, .xyz, .txt or .csv",
+            ))
+        }
+        Some(f) => f,
+        None => {
+            return Err(Error::unsupported(
+                path,
+                "unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
+            ))
+        }
     };
     if let Some(i) = (0..cloud.len())
         .find(|&i| !(cloud.x[i].is_finite() && cloud.y[i].is_finite() && cloud.z[i].is_finite()))
@@ -234,6 +255,7 @@ pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dy
                 xyz::write(cloud, w, path, if csv { b',' } else { b' ' }, progress)
             })
         }
+        Format::E57 => unreachable!("refused above"),
     }
 }
 

@@ -133,7 +133,8 @@ pub struct Inventory {
     pub pass_velocity: bool,
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
-    /// `Platform::Tls`, the scans' positions are found where their stems' lit sides face
+    /// `Platform::Tls`, the cloud's own scan origins (E57 scan poses) or else the scans'
+    /// positions found where their stems' lit sides face
     /// (`visibility::scan_positions`: one scan, or several merged); none for the other
     /// platforms. `Some(vec![])`: none. With more than one position (given or found), stems are
     /// measured without the calliper: merged scans see them from several sides.
@@ -694,6 +695,14 @@ pub fn inventory(
     // terrestrial cloud): it tells a top in open sight from a crown cut short by foliage in front.
     let scanners = match &p.scanners {
         Some(s) => s.clone(),
+        // The file's own scan poses (E57), when they are few enough to map.
+        None if p.platform == Platform::Tls && (1..=MAX_SCANNERS).contains(&cloud.scan_origins.len()) => {
+            tracing::info!(
+                "{} scan positions from the file's scan poses",
+                cloud.scan_origins.len()
+            );
+            cloud.scan_origins.clone()
+        }
         None if p.platform == Platform::Tls => {
             let lit = lit_sides(cloud, &hag, origin, &stems);
             visibility::scan_positions(&lit)
