@@ -56,21 +56,19 @@ fn write_e57(cloud: &cambium::cloud::PointCloud, origin: [f64; 3], yaw: f64, pat
 fn an_e57_scan_is_inventoried_in_its_frame_from_its_pose() {
     let d = tempfile::tempdir().unwrap();
     let prefix = d.path().join("plot");
-    let (code, _, err) = cambium(&[
-        "simulate",
-        "--plot-size",
-        "24",
-        "--step-deg",
-        "0.15",
-        "--positions",
-        "1,2",
-        "--seed",
-        "3",
-        "-o",
-        s(&prefix),
-        "-q",
-    ]);
-    assert_eq!(code, 0, "{err}");
+    common::simulate(
+        &prefix,
+        &[
+            "--plot-size",
+            "24",
+            "--step-deg",
+            "0.15",
+            "--positions",
+            "1,2",
+            "--seed",
+            "3",
+        ],
+    );
     let laz = d.path().join("plot.laz");
     let cloud = cambium::io::read_path(&laz).unwrap();
     let e57 = d.path().join("plot.e57");

@@ -14,19 +14,10 @@ fn s(p: &Path) -> &str {
 fn simulate_inventory_eval_round() {
     let d = tempfile::tempdir().unwrap();
     let prefix = d.path().join("plot");
-    let (code, _, err) = cambium(&[
-        "simulate",
-        "--plot-size",
-        "24",
-        "--step-deg",
-        "0.15",
-        "--seed",
-        "3",
-        "-o",
-        s(&prefix),
-        "-q",
-    ]);
-    assert_eq!(code, 0, "{err}");
+    common::simulate(
+        &prefix,
+        &["--plot-size", "24", "--step-deg", "0.15", "--seed", "3"],
+    );
     let laz = d.path().join("plot.laz");
     let trees = d.path().join("trees.csv");
     let cloud_out = d.path().join("labelled.laz");

@@ -14,3 +14,13 @@ pub fn cambium(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// Runs `cambium simulate ARGS -o PREFIX -q` and checks it succeeded.
+#[allow(dead_code)] // not every test file simulates
+pub fn simulate(prefix: &std::path::Path, args: &[&str]) {
+    let mut all = vec!["simulate"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["-o", prefix.to_str().unwrap(), "-q"]);
+    let (code, _, err) = cambium(&all);
+    assert_eq!(code, 0, "{err}");
+}
