@@ -51,6 +51,11 @@ fn is_comment(line: &str) -> bool {
     line.starts_with('#')
 }
 
+/// A line holding one whole number and nothing else: a PTS block's point count.
+fn is_count_line(line: &str) -> bool {
+    !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
+}
+
 /// Reads a delimited text point file.
 pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<PointCloud> {
     let data = std::fs::read(path).map_err(|e| Error::io(path, e))?;
@@ -69,6 +74,8 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
     let mut offset = 0usize;
     let mut line_no = 0u64;
     let mut first: Option<(&str, u64, usize)> = None;
+    // Leica's PTS starts each scan's block with its point count, a line of one whole number.
+    let mut counted = false;
     for l in text.split_inclusive('\n') {
         line_no += 1;
         let t = l.trim();
@@ -77,9 +84,14 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
         if t.is_empty() || (is_comment(t) && !t.starts_with("//")) {
             continue;
         }
+        if !counted && is_count_line(t) {
+            counted = true;
+            continue;
+        }
         first = Some((t, line_no, start));
         break;
     }
+    let pts = counted || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("pts"));
     let (first, first_line, first_start) = first.ok_or_else(|| Error::Empty {
         path: path.to_path_buf(),
     })?;
@@ -96,14 +108,22 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
             .iter()
             .map(|s| s.trim_matches('"').to_string())
             .collect(),
-        (None, false) => (0..first_tokens.len())
-            .map(|k| match k {
-                0 => "x".to_string(),
-                1 => "y".to_string(),
-                2 => "z".to_string(),
-                k => format!("column_{}", k + 1),
-            })
-            .collect(),
+        (None, false) => {
+            // PTS rows: x y z, then intensity and/or red green blue.
+            let pts_names: &[&str] = match first_tokens.len() {
+                4 if pts => &["x", "y", "z", "intensity"],
+                6 if pts => &["x", "y", "z", "red", "green", "blue"],
+                7 if pts => &["x", "y", "z", "intensity", "red", "green", "blue"],
+                _ => &["x", "y", "z"],
+            };
+            (0..first_tokens.len())
+                .map(|k| {
+                    pts_names
+                        .get(k)
+                        .map_or(format!("column_{}", k + 1), |n| n.to_string())
+                })
+                .collect()
+        }
     };
     let mut cols = Vec::new();
     let mut extra_names = Vec::new();
@@ -167,7 +187,7 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
             let mut ln = *first_ln;
             for l in chunk.split('\n') {
                 let t = l.trim();
-                if t.is_empty() || is_comment(t) {
+                if t.is_empty() || is_comment(t) || (ncols > 1 && is_count_line(t)) {
                     ln += 1;
                     continue;
                 }
@@ -410,6 +430,18 @@ mod tests {
         let f = tmp("x y z classification\n1 2 3 2.0\n4 5 6 300\n");
         let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
         assert!(c.classification.is_none() && c.extra("classification").is_some());
+    }
+
+    #[test]
+    fn leica_pts_with_its_count_lines() {
+        // Two scans' blocks, each after its point count; x y z intensity r g b.
+        let f = tmp("2\n1 2 3 -120 10 20 30\n4 5 6 300 40 50 60\n1\n7 8 9 5 70 80 90\n");
+        let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
+        assert_eq!(c.len(), 3);
+        assert_eq!(c.point(2), [7.0, 8.0, 9.0]);
+        assert_eq!(c.rgb.as_ref().unwrap()[1], [40 * 257, 50 * 257, 60 * 257]);
+        // Cyclone's intensities run from -2048: kept as they are, an extra column.
+        assert_eq!(c.extra("intensity").unwrap().values, vec![-120.0, 300.0, 5.0]);
     }
 
     #[test]
