@@ -235,7 +235,7 @@ pub fn info(
                 out.attributes = attribute_names(&empty);
             }
         }
-        Format::Ply | Format::Text | Format::E57 => {
+        Format::Ply | Format::Text | Format::E57 | Format::Pcd => {
             let c = io::read(path, opts, progress)?;
             out.scan_origins = c.scan_origins.clone();
             out.point_count = c.len() as u64;

@@ -6,7 +6,7 @@ use anyhow::{bail, Context};
 use cambium::filter::{self, CropBox, CropCircle};
 use std::path::PathBuf;
 
-/// Convert point files between LAS, LAZ, PLY and text (XYZ/CSV/TXT), or from E57; several inputs are merged
+/// Convert point files between LAS, LAZ, PLY and text (XYZ/CSV/TXT), or from E57 and PCD; several inputs are merged
 /// into one output (e.g. tiles split across flight lines). Inputs with different CRSs are
 /// refused. The output format comes from the output's extension.
 ///

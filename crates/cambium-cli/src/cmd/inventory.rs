@@ -7,7 +7,7 @@ use cambium::stems::{self, Inventory, Platform, PlotCircle};
 use std::path::PathBuf;
 
 /// Find every tree of a plot with its position (stem centre at 1.3 m), DBH and height, from a
-/// raw, unclassified LAS/LAZ/E57/PLY/XYZ cloud of a terrestrial scan, a mobile (SLAM) cloud or UAV
+/// raw, unclassified LAS/LAZ/E57/PCD/PLY/XYZ cloud of a terrestrial scan, a mobile (SLAM) cloud or UAV
 /// LiDAR.
 ///
 /// Ground by CSF, heights above a TIN, stems found in a breast-height band by DBSCAN and circle

@@ -11,6 +11,7 @@ pub mod error;
 pub mod geojson;
 pub mod geotiff;
 pub mod las;
+pub mod pcd;
 pub mod ply;
 pub mod ros_csv;
 pub mod table;
@@ -46,6 +47,8 @@ pub enum Format {
     Text,
     /// Read only.
     E57,
+    /// The Point Cloud Library's; read only.
+    Pcd,
 }
 
 impl Format {
@@ -56,6 +59,7 @@ impl Format {
             Format::Ply => "PLY",
             Format::Text => "text",
             Format::E57 => "E57",
+            Format::Pcd => "PCD",
         }
     }
 
@@ -68,6 +72,7 @@ impl Format {
             "ply" => Format::Ply,
             "xyz" | "txt" | "csv" | "pts" | "asc" => Format::Text,
             "e57" => Format::E57,
+            "pcd" => Format::Pcd,
             _ => return None,
         })
     }
@@ -105,6 +110,8 @@ pub fn detect(path: &Path) -> Result<Format> {
         Format::Ply
     } else if head.starts_with(b"ASTM-E57") {
         Format::E57
+    } else if pcd::looks_like_pcd(head) {
+        Format::Pcd
     } else if looks_like_text(head) {
         Format::Text
     } else {
@@ -116,7 +123,7 @@ pub fn detect(path: &Path) -> Result<Format> {
             .join(" ");
         return Err(Error::format(
             path,
-            format!("unknown format: the file starts with bytes {shown}, not LAS/LAZ ('LASF'), PLY ('ply'), E57 ('ASTM-E57') or text"),
+            format!("unknown format: the file starts with bytes {shown}, not LAS/LAZ ('LASF'), PLY ('ply'), E57 ('ASTM-E57'), PCD or text"),
         ));
     };
     match (by_name, found) {
@@ -177,6 +184,7 @@ pub fn read(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Result<
         Format::Ply => ply::read(path, progress)?,
         Format::Text => xyz::read(path, &opts.text, progress)?,
         Format::E57 => e57::read(path, progress)?,
+        Format::Pcd => pcd::read(path, progress)?,
     };
     if opts.minimal && !matches!(format, Format::Las | Format::Laz) {
         cloud.keep_only_xyz_intensity_time();
@@ -255,7 +263,7 @@ pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dy
                 xyz::write(cloud, w, path, if csv { b',' } else { b' ' }, progress)
             })
         }
-        Format::E57 => unreachable!("refused above"),
+        Format::E57 | Format::Pcd => unreachable!("refused above"),
     }
 }
 

@@ -1,5 +1,7 @@
-//! E57 end to end: a simulated TLS scan written as an E57 scan with its pose is read back in
-//! the file's frame, its scan position taken from the pose, and inventoried as the LAZ is.
+//! The scanners' and robots' formats end to end: a simulated TLS scan written as an E57 scan
+//! with its pose is read back in the file's frame, its scan position taken from the pose, and
+//! inventoried as the LAZ is; written as a PCL binary PCD (a SLAM map's format), it gives the
+//! same trees too.
 
 mod common;
 use common::cambium;
@@ -50,6 +52,22 @@ fn write_e57(cloud: &cambium::cloud::PointCloud, origin: [f64; 3], yaw: f64, pat
     }
     pc.finalize().unwrap();
     w.finalize().unwrap();
+}
+
+/// Writes `cloud` as a binary PCD of f32 x y z and a u16 ring field, as SLAM systems save maps.
+fn write_pcd(cloud: &cambium::cloud::PointCloud, path: &Path) {
+    let n = cloud.len();
+    let mut b = format!(
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z ring\nSIZE 4 4 4 2\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+    )
+    .into_bytes();
+    for i in 0..n {
+        for v in [cloud.x[i], cloud.y[i], cloud.z[i]] {
+            b.extend_from_slice(&(v as f32).to_le_bytes());
+        }
+        b.extend_from_slice(&((i % 16) as u16).to_le_bytes());
+    }
+    std::fs::write(path, b).unwrap();
 }
 
 #[test]
@@ -117,6 +135,10 @@ fn an_e57_scan_is_inventoried_in_its_frame_from_its_pose() {
     assert_eq!(je["scan_positions"], serde_json::json!([origin]), "{je}");
     let (ne, nl) = (je["trees"].as_i64().unwrap(), jl["trees"].as_i64().unwrap());
     assert!(nl > 5 && (ne - nl).abs() <= 1, "E57 {ne} trees, LAZ {nl}");
+    let pcd = d.path().join("map.pcd");
+    write_pcd(&cloud, &pcd);
+    let np = run(&pcd)["trees"].as_i64().unwrap();
+    assert!((np - nl).abs() <= 1, "PCD {np} trees, LAZ {nl}");
     // cambium reads E57 but does not write it.
     let (code, _, err) = cambium(&["convert", s(&laz), s(&d.path().join("out.e57"))]);
     assert!(code != 0 && err.contains("does not write"), "{err}");
