@@ -299,6 +299,26 @@ fn a_single_spruce_is_one_tree() {
 }
 
 #[test]
+fn a_tree_without_its_ground_stands_on_its_foot() {
+    // aRchi's Tree_2: a small branchy tree cut from its scan with no ground round it (the cloth
+    // finds two ground points). Heights are taken above its lowest points: one tree, its top
+    // the cloud's, a DBH.
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("archi/Tree_2_point_cloud.las")).unwrap();
+    let r = cambium::stems::inventory(&c, &cambium::stems::Inventory::tls(), &NoProgress).unwrap();
+    assert_eq!(r.trees.len(), 1);
+    let t = &r.trees[0];
+    let d = t.dbh_m.unwrap_or_else(|| panic!("no DBH: {}", t.note));
+    assert!((0.05..0.10).contains(&d), "DBH {d}");
+    let top = c.z.iter().fold(f64::MIN, |m, z| m.max(*z));
+    assert!(
+        (t.height_m.unwrap() - top).abs() < 0.3,
+        "height {:?}, top {top}",
+        t.height_m
+    );
+}
+
+#[test]
 fn itsme_single_trees_agree_with_their_qsms() {
     // ITSMe's TLS test trees (two of them buttressed tropical trees) against the TreeQSM models
     // shipped beside them (`treedata.DBHqsm`, read from the .mat files) and ITSMe's own tree

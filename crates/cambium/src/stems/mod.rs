@@ -653,7 +653,7 @@ pub fn inventory(
         lap("ground");
         let mut gpts: Vec<[f64; 3]> = Vec::with_capacity(ground.iter().filter(|g| **g).count());
         gpts.extend((0..cloud.len()).filter(|&i| ground[i]).map(|i| cloud.point(i)));
-        let tin = Tin::from_points(&gpts, 0.2)?;
+        let tin = terrain_of(cloud, &gpts)?;
         lap("TIN");
         let hag = terrain::normalize(cloud, &tin);
         (ground, hag, Some(tin))
@@ -843,6 +843,49 @@ pub fn clip_to_plot(trees: &mut Vec<Tree>, plot: &PlotCircle) {
     trees.retain(|t| (t.x - plot.x).hypot(t.y - plot.y) <= plot.r);
 }
 
+/// The TIN of the ground points, or, when they are too few for one, [`flat_ground`].
+fn terrain_of(cloud: &PointCloud, ground: &[[f64; 3]]) -> Result<Tin, StemError> {
+    match Tin::from_points(ground, 0.2) {
+        Err(terrain::dtm::TerrainError::TooFewGround(n)) => match flat_ground(cloud) {
+            Some((tin, z0)) => {
+                tracing::warn!(
+                    "no ground in this cloud ({n} ground points), but it stands over 2 m tall: heights are taken above its lowest points (z {z0:.3}), as for a single tree's cloud; give --normalized if z is already height above ground"
+                );
+                Ok(tin)
+            }
+            None => Err(terrain::dtm::TerrainError::TooFewGround(n).into()),
+        },
+        t => Ok(t?),
+    }
+}
+
+/// A level terrain under a cloud that has no ground of its own (a tree segmented from its
+/// plot, a trunk cut from a scan), at the height of its lowest points (the 0.1 % quantile, so
+/// that a stray low return does not lower it): `None` when the cloud rises less than 2 m above
+/// that, since then it holds no breast height to measure.
+fn flat_ground(cloud: &PointCloud) -> Option<(Tin, f64)> {
+    let mut z: Vec<f64> = cloud.z.iter().copied().filter(|v| v.is_finite()).collect();
+    if z.is_empty() {
+        return None;
+    }
+    let k = z.len() / 1000;
+    let (_, z0, _) = z.select_nth_unstable_by(k, f64::total_cmp);
+    let z0 = *z0;
+    let top = cloud
+        .z
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f64::MIN, f64::max);
+    if top - z0 < 2.0 {
+        return None;
+    }
+    let b = cloud.bounds();
+    let (x0, y0, x1, y1) = (b.min[0] - 1.0, b.min[1] - 1.0, b.max[0] + 1.0, b.max[1] + 1.0);
+    let corners = [[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0]];
+    Tin::from_points(&corners, 0.0).ok().map(|t| (t, z0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1006,6 +1049,41 @@ mod tests {
             rms(&circle) > 2.0 * rms(&oval),
             "circle {circle:?} vs oval {oval:?}"
         );
+    }
+
+    #[test]
+    fn a_tree_cut_from_its_plot_is_measured_and_without_ground_stands_on_its_foot() {
+        // A leaning 30 cm stem 8 m tall standing at z = 412 m, seen all round, no ground.
+        let mut rng = crate::rng::Stream::new(5);
+        let mut pts = Vec::new();
+        for layer in 0..400 {
+            let h = 0.02 * layer as f64;
+            for k in 0..50 {
+                let t = std::f64::consts::TAU * k as f64 / 50.0;
+                let r = 0.15 + 0.004 * (rng.uniform() - 0.5);
+                pts.push([3.0 + 0.05 * h + r * t.cos(), -2.0 + r * t.sin(), 412.0 + h]);
+            }
+        }
+        let cloud = PointCloud::from_xyz(&pts);
+        let r = inventory(&cloud, &Inventory::mls(), &crate::io::NoProgress).unwrap();
+        assert_eq!(r.trees.len(), 1, "{:?}", r.trees);
+        let t = &r.trees[0];
+        let d = t.dbh_m.unwrap();
+        assert!((d - 0.30).abs() < 0.01, "DBH {d}");
+        // At breast height, 1.3 m above the stem's foot.
+        assert!(
+            (t.x - (3.0 + 0.05 * 1.3)).abs() < 0.02 && (t.y + 2.0).abs() < 0.02,
+            "{} {}",
+            t.x,
+            t.y
+        );
+        // With two ground points, no TIN: the level stands at the foot; a cloud under 2 m tall
+        // gets none (nothing to measure) and the error stays.
+        let two = [pts[0], pts[1]];
+        let tin = terrain_of(&cloud, &two).unwrap();
+        assert!((tin.height(3.5, -2.0) - 412.0).abs() < 0.01);
+        let low = PointCloud::from_xyz(&pts[..50 * 90]);
+        assert!(matches!(terrain_of(&low, &two), Err(StemError::Terrain(_))));
     }
 
     #[test]
