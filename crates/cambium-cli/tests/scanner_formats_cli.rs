@@ -1,6 +1,6 @@
 //! The scanners' and robots' formats end to end: a simulated TLS scan written as an E57 scan
 //! with its pose is read back in the file's frame, its scan position taken from the pose, and
-//! inventoried as the LAZ is; written as a PCL binary PCD (a SLAM map's format), it gives the
+//! inventoried as the LAZ is (and keeps its position when converted to LAZ); written as a PCL binary PCD (a SLAM map's format), it gives the
 //! same trees too.
 
 mod common;
@@ -133,6 +133,8 @@ fn an_e57_scan_is_inventoried_in_its_frame_from_its_pose() {
     };
     let (je, jl) = (run(&e57), run(&laz));
     assert_eq!(je["scan_positions"], serde_json::json!([origin]), "{je}");
+    // Converted to LAZ, the scan keeps its position (cambium's VLR).
+    assert_eq!(run(&back)["scan_positions"], serde_json::json!([origin]));
     let (ne, nl) = (je["trees"].as_i64().unwrap(), jl["trees"].as_i64().unwrap());
     assert!(nl > 5 && (ne - nl).abs() <= 1, "E57 {ne} trees, LAZ {nl}");
     let pcd = d.path().join("map.pcd");

@@ -201,6 +201,7 @@ pub fn info(
             out.generating_software = Some(h.generating_software.clone());
             out.creation_date = h.creation_date.clone();
             out.vlr_count = Some(h.vlr_count);
+            out.scan_origins = h.scan_origins.clone();
             crs = h.crs.clone();
             if !header_only {
                 progress.start(h.point_count, "scanning");

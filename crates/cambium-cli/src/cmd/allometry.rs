@@ -15,6 +15,7 @@ struct Table {
 
 impl Table {
     fn read(path: &Path) -> anyhow::Result<Table> {
+        cambium::io::note_input(path);
         let mut r = csv::ReaderBuilder::new()
             .flexible(false)
             .trim(csv::Trim::All)

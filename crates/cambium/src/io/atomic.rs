@@ -6,6 +6,34 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+/// The files this process has read: an output may not replace one (`-o` naming the input
+/// by mistake would otherwise swap a point cloud for a table, atomically and for good).
+static INPUTS: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Notes that `path` is an input of this process ([`AtomicFile`] will not replace it).
+pub fn note_input(path: &Path) {
+    if let Ok(p) = path.canonicalize() {
+        if let Ok(mut v) = INPUTS.lock() {
+            if !v.contains(&p) {
+                v.push(p);
+            }
+        }
+    }
+}
+
+fn refuse_input(target: &Path) -> Result<()> {
+    let Ok(t) = target.canonicalize() else {
+        return Ok(());
+    };
+    if INPUTS.lock().is_ok_and(|v| v.contains(&t)) {
+        return Err(Error::format(
+            target,
+            "is an input of this command: writing there would replace it; give another output name",
+        ));
+    }
+    Ok(())
+}
+
 /// A file being written. Dropped without [`AtomicFile::commit`], it leaves nothing behind.
 #[derive(Debug)]
 pub struct AtomicFile {
@@ -19,6 +47,7 @@ impl AtomicFile {
         if target.is_dir() {
             return Err(Error::format(target, "is a directory, expected a file name"));
         }
+        refuse_input(target)?;
         let tmp = tempfile::Builder::new()
             .prefix(".cambium-")
             .suffix(".part")
@@ -45,6 +74,7 @@ impl AtomicFile {
     /// Moves the finished file into place.
     pub fn commit(self) -> Result<()> {
         let target = self.target.clone();
+        refuse_input(&target)?;
         self.tmp.as_file().sync_all().ok();
         self.tmp
             .persist(&target)
@@ -89,6 +119,22 @@ fn annotate(e: std::io::Error, dir: &Path) -> std::io::Error {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_input_is_never_replaced() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("in.laz");
+        std::fs::write(&p, b"the input").unwrap();
+        note_input(&p);
+        let e = write_atomic(&p, |w| w.write_all(b"a table").map_err(|e| Error::io(&p, e)))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is an input"), "{e}");
+        assert_eq!(std::fs::read(&p).unwrap(), b"the input");
+        // Named another way, it is the same file.
+        let other = d.path().join(".").join("in.laz");
+        assert!(check_writable(&other).is_err());
+    }
 
     #[test]
     fn failed_write_leaves_nothing() {

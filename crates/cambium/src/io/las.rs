@@ -39,6 +39,8 @@ pub struct LasHeader {
     pub extra_bytes: Vec<ExtraDescriptor>,
     pub vlr_count: usize,
     pub file_size: u64,
+    /// Where the scans were taken from, from cambium's own VLR ([`scan_origins_vlr`]).
+    pub scan_origins: Vec<[f64; 3]>,
 }
 
 /// One field of the LAS extra-bytes VLR (LAS 1.4 R15 §2.5).
@@ -220,6 +222,21 @@ fn raw_vlr(v: &las::Vlr) -> RawVlr {
 
 fn is_extra_bytes_vlr(v: &las::Vlr) -> bool {
     v.user_id == "LASF_Spec" && v.record_id == 4
+}
+
+/// cambium's VLR for a cloud's scan origins (from E57 scan poses), which LAS has no field for:
+/// x, y, z of each as little-endian f64, so that a scan converted to LAZ keeps its positions.
+fn is_scan_origins_vlr(v: &las::Vlr) -> bool {
+    v.user_id == "cambium" && v.record_id == 1
+}
+
+fn scan_origins_vlr(origins: &[[f64; 3]]) -> las::Vlr {
+    las::Vlr {
+        user_id: "cambium".into(),
+        record_id: 1,
+        description: "scan origins: x y z f64 LE".into(),
+        data: origins.iter().flatten().flat_map(|v| v.to_le_bytes()).collect(),
+    }
 }
 
 fn is_laz_vlr(v: &las::Vlr) -> bool {
@@ -407,6 +424,17 @@ fn header_of(reader: &las::Reader, path: &Path, file_size: u64) -> Result<LasHea
         extra_bytes,
         vlr_count: h.all_vlrs().count(),
         file_size,
+        scan_origins: h
+            .all_vlrs()
+            .find(|v| is_scan_origins_vlr(v))
+            .map(|v| {
+                v.data
+                    .chunks_exact(24)
+                    .map(|c| [le_f64(c, 0), le_f64(c, 8), le_f64(c, 16)])
+                    .filter(|o| o.iter().all(|x| x.is_finite()))
+                    .collect()
+            })
+            .unwrap_or_default(),
     })
 }
 
@@ -423,6 +451,7 @@ pub struct LasChunks {
 impl LasChunks {
     pub fn open(path: &Path) -> Result<LasChunks> {
         let reader = open_las(path)?;
+        super::atomic::note_input(path);
         let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
         let header = header_of(&reader, path, file_size)?;
         let h = reader.header();
@@ -433,7 +462,9 @@ impl LasChunks {
             offset: header.offset,
             other_vlrs: h
                 .all_vlrs()
-                .filter(|v| !v.is_crs() && !is_extra_bytes_vlr(v) && !is_laz_vlr(v))
+                .filter(|v| {
+                    !v.is_crs() && !is_extra_bytes_vlr(v) && !is_laz_vlr(v) && !is_scan_origins_vlr(v)
+                })
                 .map(raw_vlr)
                 .collect(),
             system_identifier: header.system_identifier.clone(),
@@ -531,13 +562,16 @@ pub fn read_with(path: &Path, minimal: bool, progress: &dyn Progress) -> Result<
         }
     }
     progress.finish();
-    Ok(cloud.unwrap_or_else(|| {
+    let mut cloud = cloud.unwrap_or_else(|| {
         let mut c = empty_cloud(&chunks.header, &chunks.layout);
         if minimal {
             c.keep_only_xyz_intensity_time();
         }
         c
-    }))
+    });
+    // Set once read: chunks carry none, so that appending them renumbers nothing.
+    cloud.scan_origins = chunks.header.scan_origins.clone();
+    Ok(cloud)
 }
 
 fn empty_cloud(h: &LasHeader, layout: &LasLayout) -> PointCloud {
@@ -935,6 +969,15 @@ pub fn write(
     if !cloud.extra.is_empty() {
         b.vlrs.push(extra_bytes_vlr(&cloud.extra));
     }
+    // A VLR holds at most 65535 bytes: 2730 origins.
+    match cloud.scan_origins.len() {
+        0 => {}
+        n if n <= 2730 => b.vlrs.push(scan_origins_vlr(&cloud.scan_origins)),
+        n => tracing::warn!(
+            "{}: {n} scan origins are more than a LAS VLR holds: not written",
+            path.display()
+        ),
+    }
     let header = b.into_header().map_err(err)?;
     let mut writer = las::Writer::new(BufWriter::with_capacity(1 << 20, file), header).map_err(err)?;
     let record_len = base_record_len(format).unwrap() as usize + extra_len;
@@ -1077,6 +1120,34 @@ mod tests {
         assert_eq!(choose_format(&c), 7);
         c.nir = Some(vec![9]);
         assert_eq!(choose_format(&c), 8);
+    }
+
+    #[test]
+    fn scan_origins_survive_round_trips_once() {
+        let d = tempfile::tempdir().unwrap();
+        let mut c = PointCloud::from_xyz(&[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        c.point_source_id = Some(vec![1, 2]);
+        c.scan_origins = vec![[0.5, -1.25, 1.5], [10.0, 20.0, 1.75]];
+        let (a, b) = (d.path().join("a.laz"), d.path().join("b.las"));
+        crate::io::write_path(&c, &a).unwrap();
+        let back = crate::io::read_path(&a).unwrap();
+        assert_eq!(back.scan_origins, c.scan_origins);
+        // Written again from what was read: still one VLR, not a copy kept among the others.
+        crate::io::write_path(&back, &b).unwrap();
+        let again = crate::io::read_path(&b).unwrap();
+        assert_eq!(again.scan_origins, c.scan_origins);
+        assert!(again
+            .las
+            .unwrap()
+            .other_vlrs
+            .iter()
+            .all(|v| v.user_id != "cambium"));
+        assert!(crate::io::read_path(&a)
+            .unwrap()
+            .las
+            .unwrap()
+            .other_vlrs
+            .is_empty());
     }
 
     #[test]

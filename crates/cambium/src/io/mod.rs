@@ -17,7 +17,7 @@ pub mod ros_csv;
 pub mod table;
 pub mod xyz;
 
-pub use atomic::{check_writable, write_atomic, AtomicFile};
+pub use atomic::{check_writable, note_input, write_atomic, AtomicFile};
 pub use error::{Error, Result};
 
 use crate::cloud::PointCloud;
@@ -179,6 +179,7 @@ pub struct ReadOptions {
 pub fn read(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Result<PointCloud> {
     // LAS/LAZ drop the attributes chunk by chunk as they decode; the others once read.
     let format = detect(path)?;
+    atomic::note_input(path);
     let mut cloud = match format {
         Format::Las | Format::Laz => las::read_with(path, opts.minimal, progress)?,
         Format::Ply => ply::read(path, progress)?,

@@ -38,6 +38,7 @@ struct Csv {
 
 fn read_csv(path: &Path) -> Result<Csv> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    super::atomic::note_input(path);
     if text.trim().is_empty() {
         return Err(Error::Empty {
             path: path.to_path_buf(),

@@ -18,6 +18,7 @@ pub struct TreeRow {
 /// Reads `x,y[,dbh_m][,height_m][,tree_id]` from a CSV with a header.
 pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
     let data = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    super::atomic::note_input(path);
     if data.iter().all(|b| b.is_ascii_whitespace()) {
         return Err(Error::Empty {
             path: path.to_path_buf(),
@@ -176,6 +177,15 @@ pub fn check_metres(
 /// Writes rows that serialise to CSV under the given header, atomically (the header is written
 /// even when there are no rows).
 pub fn write_csv<T: serde::Serialize>(path: &Path, header: &[&str], rows: &[T]) -> Result<()> {
+    if let Some(f) = super::Format::from_extension(path).filter(|f| *f != super::Format::Text) {
+        return Err(Error::format(
+            path,
+            format!(
+                "a table is written as CSV, but the name says {}: name it .csv",
+                f.name()
+            ),
+        ));
+    }
     super::write_atomic(path, |w| {
         let mut wr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
         wr.write_record(header)
@@ -215,6 +225,11 @@ mod tests {
         std::fs::write(&p, "x,y,dbh_m,height\n1,2,0.3,150\n3,4,0.2,140\n").unwrap();
         let e = read_trees(&p).unwrap_err().to_string();
         assert!(e.contains("'height'") && e.contains("feet"), "{e}");
+        // A table is not written under a point cloud's name.
+        let e = write_csv(&d.path().join("trees.laz"), &["x"], &[1.0])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("name it .csv"), "{e}");
         // One absurd row among sane ones, and a missing-value code: refused, naming the line.
         std::fs::write(&p, "x,y,dbh_m,height_m\n1,2,0.3,20\n3,4,0.2,5000\n5,6,0.25,18\n").unwrap();
         let e = read_trees(&p).unwrap_err().to_string();
