@@ -221,3 +221,28 @@ fn crs_mismatch_is_refused() {
     assert!(err.contains("EPSG:2154") && err.contains("EPSG:32631"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn an_output_naming_the_input_is_refused_and_the_input_kept() {
+    let d = tempfile::tempdir().unwrap();
+    let las = make_las(d.path(), "plot.laz", false);
+    let before = std::fs::read(&las).unwrap();
+    let p = las.to_str().unwrap();
+    for args in [
+        vec!["inventory", p, "-o", p],
+        vec!["ground", p, "-o", p],
+        vec!["convert", p, p],
+    ] {
+        let (code, _, err) = cambium(&args);
+        assert_ne!(code, 0, "{args:?}");
+        // (The inventory's table is refused first for its name, a point cloud's.)
+        assert!(
+            err.contains("input") || err.contains("name it .csv"),
+            "{args:?}: {err}"
+        );
+        assert_eq!(std::fs::read(&las).unwrap(), before, "{args:?} changed the input");
+    }
+    // A tree table under a point cloud's name.
+    let (code, _, err) = cambium(&["inventory", p, "-o", d.path().join("trees.laz").to_str().unwrap()]);
+    assert!(code != 0 && err.contains("name it .csv"), "{err}");
+}
