@@ -209,20 +209,11 @@ pub struct WriteOptions {
 
 /// Writes a point cloud in the format its extension names, atomically.
 pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dyn Progress) -> Result<()> {
-    let format = match Format::from_extension(path) {
-        Some(Format::E57) => {
-            return Err(Error::unsupported(
-                path,
-                "cambium reads E57 but does not write it: use .las, .laz, .ply, .xyz, .txt or .csv",
-            ))
-        }
-        Some(f) => f,
-        None => {
-            return Err(Error::unsupported(
-                path,
-                "unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
-            ))
-        }
+    let Some(format) = Format::from_extension(path) else {
+        return Err(Error::unsupported(
+            path,
+            "unknown output extension: use .las, .laz, .ply, .xyz, .txt or .csv",
+        ));
     };
     if let Some(i) = (0..cloud.len())
         .find(|&i| !(cloud.x[i].is_finite() && cloud.y[i].is_finite() && cloud.z[i].is_finite()))
@@ -264,7 +255,13 @@ pub fn write(cloud: &PointCloud, path: &Path, opts: &WriteOptions, progress: &dy
                 xyz::write(cloud, w, path, if csv { b',' } else { b' ' }, progress)
             })
         }
-        Format::E57 | Format::Pcd => unreachable!("refused above"),
+        Format::E57 | Format::Pcd => Err(Error::unsupported(
+            path,
+            format!(
+                "cambium reads {} but does not write it: use .las, .laz, .ply, .xyz, .txt or .csv",
+                format.name()
+            ),
+        )),
     }
 }
 
@@ -380,5 +377,17 @@ mod tests {
         let e = write_path(&c, &p).unwrap_err().to_string();
         assert!(e.contains("point 1"), "{e}");
         assert!(!p.exists());
+    }
+
+    #[test]
+    fn read_only_formats_are_refused_as_outputs() {
+        let d = tempfile::tempdir().unwrap();
+        let c = PointCloud::from_xyz(&[[0.0, 0.0, 0.0]]);
+        for name in ["x.e57", "x.pcd"] {
+            let p = d.path().join(name);
+            let e = write_path(&c, &p).unwrap_err().to_string();
+            assert!(e.contains("does not write it"), "{e}");
+            assert!(!p.exists());
+        }
     }
 }

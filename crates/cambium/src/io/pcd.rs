@@ -13,6 +13,16 @@ use std::path::Path;
 /// The most points read from one file (checked against the file's size before allocating).
 const MAX_POINTS: u64 = 2_000_000_000;
 
+/// How the points follow the header.
+#[derive(Clone, Copy)]
+enum Data {
+    Ascii,
+    /// Point after point.
+    Binary,
+    /// LZF of field after field.
+    Compressed,
+}
+
 #[derive(Clone, Debug)]
 struct Field {
     name: String,
@@ -94,12 +104,17 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
         }
     }
     let mode = mode.unwrap_or_default();
-    if !matches!(mode.as_str(), "ascii" | "binary" | "binary_compressed") {
-        return Err(Error::unsupported(
-            path,
-            format!("PCD DATA '{mode}' (cambium reads ascii, binary and binary_compressed)"),
-        ));
-    }
+    let layout = match mode.as_str() {
+        "ascii" => Data::Ascii,
+        "binary" => Data::Binary,
+        "binary_compressed" => Data::Compressed,
+        _ => {
+            return Err(Error::unsupported(
+                path,
+                format!("PCD DATA '{mode}' (cambium reads ascii, binary and binary_compressed)"),
+            ))
+        }
+    };
     if counts.is_empty() {
         counts = vec![1; fields.len()];
     }
@@ -144,10 +159,10 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
     let record: usize = fields.iter().map(|f| f.size * f.count).sum();
     let body = &data[pos..];
     // Refuse a count the file cannot hold (LZF can at best shrink 32 bytes to about one).
-    let room = match mode.as_str() {
-        "binary" => body.len() as u64 / record as u64,
-        "binary_compressed" => (body.len() as u64).saturating_mul(40) / record as u64,
-        _ => body.len() as u64 / 2,
+    let room = match layout {
+        Data::Binary => body.len() as u64 / record as u64,
+        Data::Compressed => (body.len() as u64).saturating_mul(40) / record as u64,
+        Data::Ascii => body.len() as u64 / 2,
     };
     if n > room || n > MAX_POINTS {
         return Err(Error::format(
@@ -185,8 +200,8 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
         .collect();
     let raw32 = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64;
     progress.start(n as u64, "reading PCD");
-    match mode.as_str() {
-        "ascii" => {
+    match layout {
+        Data::Ascii => {
             let text =
                 std::str::from_utf8(body).map_err(|_| Error::format(path, "PCD ascii data is not text"))?;
             let mut ln = line_no;
@@ -232,7 +247,7 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 ));
             }
         }
-        "binary" => {
+        Data::Binary => {
             for i in 0..n {
                 let rec = &body[i * record..(i + 1) * record];
                 let mut o = 0;
@@ -243,7 +258,7 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 }
             }
         }
-        "binary_compressed" => {
+        Data::Compressed => {
             if body.len() < 8 {
                 return Err(Error::format(
                     path,
@@ -270,7 +285,6 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 o += n * f.size;
             }
         }
-        _ => unreachable!("checked with the header"),
     }
     progress.inc(n as u64);
     progress.finish();
