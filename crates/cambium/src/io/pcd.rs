@@ -2,7 +2,8 @@
 //! save their maps in: `DATA ascii`, `binary` and `binary_compressed` (LZF), fields of any
 //! type and size. `x y z` are the coordinates; `intensity` becomes the LAS intensity when it
 //! holds whole numbers 0–65535, `rgb`/`rgba` (packed in 4 bytes) the colour; every other
-//! field is kept as a named extra column (a field of several elements as `name_1`…).
+//! field is kept as a named extra column (a field of several elements as `name_1`…; one named as
+//! a LAS attribute but not fit for it, such as a fractional intensity, as `name_raw`).
 //! Points with a NaN coordinate — the holes of an organised cloud — are left out.
 
 use super::error::{Error, Result};
@@ -325,14 +326,22 @@ pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
                 let byte = |x: f64, s: u32| (((x as u32) >> s) & 0xff) as u16 * 257;
                 c.rgb = Some(v.iter().map(|&x| [byte(x, 16), byte(x, 8), byte(x, 0)]).collect());
             }
-            n => {
-                if n == "intensity" {
-                    tracing::warn!(
-                        "{}: field 'intensity' is not whole numbers from 0 to 65535: kept as an extra column, not as the LAS attribute",
-                        path.display()
-                    );
-                }
-                c.extra.push(ExtraColumn::new(name.clone(), ScalarType::F64, v))
+            _ => {
+                // A field named as a LAS attribute but not taken as one (a fractional
+                // intensity, a class field) is renamed: it would shadow the attribute in
+                // other readers.
+                let kept = match super::ply::standard_target(name) {
+                    Some(_) => {
+                        let kept = format!("{name}_raw");
+                        tracing::warn!(
+                            "{}: field '{name}' is not read as the LAS attribute (intensity must be whole numbers 0–65535, colour packed rgb): kept as the extra column '{kept}'",
+                            path.display()
+                        );
+                        kept
+                    }
+                    None => name.clone(),
+                };
+                c.extra.push(ExtraColumn::new(kept, ScalarType::F64, v))
             }
         }
     }
@@ -459,6 +468,17 @@ mod tests {
             assert_eq!(crate::io::detect(f.path()).unwrap(), crate::io::Format::Pcd);
             check(&crate::io::read_path(f.path()).unwrap());
         }
+    }
+
+    #[test]
+    fn a_fractional_intensity_is_kept_renamed() {
+        let text = format!(
+            "{}1 2 3 0.5\n",
+            header("x y z intensity", "4 4 4 4", "F F F F", 1, "ascii")
+        );
+        let c = read(file(text.as_bytes()).path(), &NoProgress).unwrap();
+        assert_eq!(c.intensity, None);
+        assert_eq!(c.extra("intensity_raw").unwrap().values, vec![0.5]);
     }
 
     #[test]

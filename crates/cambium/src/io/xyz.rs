@@ -260,14 +260,17 @@ pub fn read(path: &Path, opts: &TextOptions, progress: &dyn Progress) -> Result<
                 .iter()
                 .position(|&x| !(x.fract() == 0.0 && (0.0..=max).contains(&x)))
             {
+                // Renamed: an extra column called "intensity" would shadow the LAS attribute in
+                // other readers.
+                let name = format!("{}_raw", names[k]);
                 tracing::warn!(
-                    "{}: column '{}' holds {} at data row {}, not a whole number from 0 to {max}: kept as an extra column, not as the LAS attribute",
+                    "{}: column '{}' holds {} at data row {}, not a whole number from 0 to {max}: kept as the extra column '{name}', not as the LAS attribute",
                     path.display(),
                     names[k],
                     v[i],
                     i + 1
                 );
-                extra.push(Some(ExtraColumn::new(names[k].clone(), ScalarType::F64, v)));
+                extra.push(Some(ExtraColumn::new(name, ScalarType::F64, v)));
                 continue;
             }
         }
@@ -422,14 +425,14 @@ mod tests {
         let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
         assert_eq!(c.x, vec![1.0, 4.0]);
         assert_eq!(c.intensity, None);
-        assert_eq!(c.extra("intensity").unwrap().values, vec![0.5, 0.25]);
+        assert_eq!(c.extra("intensity_raw").unwrap().values, vec![0.5, 0.25]);
         assert_eq!(c.classification, None);
-        assert_eq!(c.extra("classification").unwrap().values, vec![2.0, 2.5]);
+        assert_eq!(c.extra("classification_raw").unwrap().values, vec![2.0, 2.5]);
         assert_eq!(c.return_number, Some(vec![1, 2]));
         // A class of 300 does not fit LAS's byte either; 2.0 is a whole number.
         let f = tmp("x y z classification\n1 2 3 2.0\n4 5 6 300\n");
         let c = read(f.path(), &TextOptions::default(), &NoProgress).unwrap();
-        assert!(c.classification.is_none() && c.extra("classification").is_some());
+        assert!(c.classification.is_none() && c.extra("classification_raw").is_some());
     }
 
     #[test]
@@ -441,7 +444,7 @@ mod tests {
         assert_eq!(c.point(2), [7.0, 8.0, 9.0]);
         assert_eq!(c.rgb.as_ref().unwrap()[1], [40 * 257, 50 * 257, 60 * 257]);
         // Cyclone's intensities run from -2048: kept as they are, an extra column.
-        assert_eq!(c.extra("intensity").unwrap().values, vec![-120.0, 300.0, 5.0]);
+        assert_eq!(c.extra("intensity_raw").unwrap().values, vec![-120.0, 300.0, 5.0]);
     }
 
     #[test]
