@@ -53,10 +53,8 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
     let ih = find(&["height_m", "height", "h_m"]);
     let iid = find(&["tree_id", "id", "object_id"]);
     let mut out = Vec::new();
-    let mut lines = Vec::new();
     for (k, rec) in rd.records().enumerate() {
         let line = k as u64 + 2;
-        lines.push(line);
         let rec = rec.map_err(|e| Error::line(path, line, e.to_string()))?;
         let num = |i: usize, name: &str| -> Result<Option<f64>> {
             let s = rec.get(i).unwrap_or("").trim();
@@ -82,19 +80,16 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
         });
     }
     let name = |i: Option<usize>| i.map_or("", |i| &cols[i]).to_string();
+    // Row k of the table is on line k + 2, under the header.
+    let lines = |f: fn(&TreeRow) -> Option<f64>| {
+        out.iter()
+            .enumerate()
+            .filter_map(move |(k, t)| Some((k as u64 + 2, f(t)?)))
+    };
     check_metres(
         path,
-        (
-            &name(idbh),
-            lines.iter().zip(&out).filter_map(|(l, t)| Some((*l, t.dbh_m?))),
-        ),
-        (
-            &name(ih),
-            lines
-                .iter()
-                .zip(&out)
-                .filter_map(|(l, t)| Some((*l, t.height_m?))),
-        ),
+        (&name(idbh), lines(|t| t.dbh_m)),
+        (&name(ih), lines(|t| t.height_m)),
     )?;
     Ok(out)
 }

@@ -871,12 +871,7 @@ fn flat_ground(cloud: &PointCloud) -> Option<(Tin, f64)> {
     let k = z.len() / 1000;
     let (_, z0, _) = z.select_nth_unstable_by(k, f64::total_cmp);
     let z0 = *z0;
-    let top = cloud
-        .z
-        .iter()
-        .copied()
-        .filter(|v| v.is_finite())
-        .fold(f64::MIN, f64::max);
+    let top = z.iter().copied().fold(f64::MIN, f64::max);
     if top - z0 < 2.0 {
         return None;
     }
