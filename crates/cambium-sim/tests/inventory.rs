@@ -274,19 +274,28 @@ fn merged_tls_scans_are_told_from_a_single_one() {
     // stems' lit sides give several scan positions, so no calliper readings and every
     // position judges the tops. One scan position found there instead (as before) gave height
     // RMSE 2.09 m and DBH 1.06 cm.
-    let (g, cloud) = scanned_plot(
-        11,
-        |half| {
-            let q = 0.5 * half;
-            vec![[0.0, 0.0], [-q, -q], [q, -q], [q, q], [-q, q]]
-        },
-        [0.0; 3],
-    );
+    let five = |half: f64| {
+        let q = 0.5 * half;
+        vec![[0.0, 0.0], [-q, -q], [q, -q], [q, q], [-q, q]]
+    };
+    let (g, cloud) = scanned_plot(11, five, [0.0; 3]);
+    let scans = five(g.plot_half);
     let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
     let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
     let r = score(&res.trees, &truth, [0.0, 0.0], 15.0);
     eprintln!("scan positions {:?}; {r:?}", res.scanners);
-    assert!(res.scanners.len() >= 2, "{:?}", res.scanners);
+    // Each scan crowds the ground round its tripod (`stems::tripods`): the positions found are
+    // the scans' own, not the crossings of stems lit by two of them.
+    assert_eq!(res.scanners.len(), 5, "{:?}", res.scanners);
+    for t in &scans {
+        assert!(
+            res.scanners
+                .iter()
+                .any(|s| (s[0] - t[0]).hypot(s[1] - t[1]) < 0.5),
+            "{t:?} not among {:?}",
+            res.scanners
+        );
+    }
     assert!(r.recall >= 0.97 && r.precision >= 0.97, "{r:?}");
     assert!(r.dbh.rmse < 0.013 && r.height.rmse < 1.3, "{r:?}");
 }

@@ -14,6 +14,7 @@
 pub mod curve;
 pub mod detect;
 pub mod height;
+pub mod tripods;
 pub mod trunk;
 pub mod visibility;
 
@@ -134,8 +135,9 @@ pub struct Inventory {
     /// Scan positions (x, y, z in the input's CRS) of a terrestrial scan, which tell a top in
     /// open sight from a crown cut short by foliage in front (`visibility`). `None`: for
     /// `Platform::Tls`, the cloud's own scan origins (E57 scan poses) or else the scans'
-    /// positions found where their stems' lit sides face
-    /// (`visibility::scan_positions`: one scan, or several merged); none for the other
+    /// positions found: a single scan's where its stems' lit sides face
+    /// (`visibility::scan_positions`), merged scans' where each crowds the ground round its
+    /// tripod (`tripods::from_ground`); none for the other
     /// platforms. `Some(vec![])`: none. With more than one position (given or found), stems are
     /// measured without the calliper: merged scans see them from several sides.
     #[serde(default)]
@@ -706,17 +708,29 @@ pub fn inventory(
         None if p.platform == Platform::Tls => {
             let lit = lit_sides(cloud, &hag, origin, &stems);
             let found = visibility::scan_positions(&lit);
-            // The returns at the ground (within 0.3 m of it), gathered only when there is a
-            // position to confirm: a TLS cloud's ground holds millions.
-            let low: Vec<[f64; 2]> = if found.is_empty() {
-                Vec::new()
+            // The returns at the ground (within 0.3 m of it): each scan crowds them round
+            // its tripod.
+            let low: Vec<[f64; 2]> = (0..cloud.len())
+                .filter(|&i| hag[i].abs() < 0.3)
+                .map(|i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
+                .collect();
+            // One scan: where its stems' lit sides face. Merged scans: where each crowds the
+            // ground (a stem lit by two scans points between them); when the cloud was thinned
+            // evenly there is no crowd, and the lit sides' crossings widen what counts as seen.
+            let single = found.len() == 1;
+            let confirmed = tripods::confirmed_by_ground(found, &low);
+            let positions = if single && !confirmed.is_empty() {
+                confirmed
             } else {
-                (0..cloud.len())
-                    .filter(|&i| hag[i].abs() < 0.3)
-                    .map(|i| [cloud.x[i] - origin[0], cloud.y[i] - origin[1]])
-                    .collect()
+                let crowds = tripods::from_ground(&low, MAX_SCANNERS);
+                tracing::info!("{} scan positions where the ground returns crowd", crowds.len());
+                if crowds.is_empty() {
+                    confirmed
+                } else {
+                    crowds
+                }
             };
-            visibility::confirmed_by_ground(found, &low)
+            positions
                 .into_iter()
                 .map(|s| {
                     let (x, y) = (s[0] + origin[0], s[1] + origin[1]);

@@ -8,7 +8,8 @@
 //! (the upper crown behind nearer foliage).
 //!
 //! The scan positions come from the user, or from the stems: each shows the scanner its lit
-//! side ([`scan_positions`]: one scan, or several merged).
+//! side ([`scan_positions`]: one scan, or several merged, whose positions `tripods` reads
+//! better from the ground returns).
 //!
 //! An airborne scanner (UAV LiDAR) looks down instead: a crown top was in its sight when the
 //! first surface its pulses met there was that top, that is when nothing stands well above it
@@ -230,63 +231,6 @@ pub fn scan_positions(stems: &[LitSide]) -> Vec<[f64; 2]> {
     }
 }
 
-/// Inner and outer radius (m) of the ring about a found position whose ground returns are
-/// counted: beyond the blind spot under the scanner head, within its densest returns.
-const NEAR_FIELD_M: (f64, f64) = (1.0, 3.0);
-/// How many times the plot's typical ground density a scan position's ring must hold.
-const NEAR_FIELD_RATIO: f64 = 4.0;
-
-/// The found positions where a scanner stood: where the ground returns crowd as they do round
-/// a tripod. A terrestrial scan's ground density falls with the cube of the distance (a
-/// 0.12° scan 1.5 m up: about 40 000 returns a m² at 2 m, 350 at 10 m), so the ring 1–3 m
-/// about a real position holds many times the plot's median 1 m cell (merged scans too: each
-/// scan's own ring). A position found where some stems' lit sides happen to cross holds no
-/// such crowd (simulated single scan, seed 21: a second position 8.9 m from the scanner, which
-/// took 'seen' tops of 21 m for trees of 30 m). `ground` holds the returns at the ground
-/// (x, y, local frame). With none, every position is kept.
-pub fn confirmed_by_ground(positions: Vec<[f64; 2]>, ground: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    if ground.is_empty() || positions.is_empty() {
-        return positions;
-    }
-    let mut cells: crate::index::FxHashMap<(i64, i64), u32> = Default::default();
-    for q in ground {
-        *cells
-            .entry((q[0].floor() as i64, q[1].floor() as i64))
-            .or_default() += 1;
-    }
-    let mut counts: Vec<u32> = cells.into_values().collect();
-    let k = counts.len() / 2;
-    let median = *counts.select_nth_unstable(k).1 as f64;
-    let (r0, r1) = NEAR_FIELD_M;
-    let area = std::f64::consts::PI * (r1 * r1 - r0 * r0);
-    positions
-        .into_iter()
-        .filter(|s| {
-            let n = ground
-                .iter()
-                .filter(|q| (r0..=r1).contains(&(q[0] - s[0]).hypot(q[1] - s[1])))
-                .count();
-            let kept = n as f64 / area >= NEAR_FIELD_RATIO * median;
-            if kept {
-                tracing::debug!(
-                    "scan position ({:.2}, {:.2}) (local frame): {:.0} ground returns a m² 1–3 m about it, the plot's median cell {median:.0}",
-                    s[0],
-                    s[1],
-                    n as f64 / area
-                );
-            } else {
-                tracing::info!(
-                    "a scan position found at ({:.2}, {:.2}) (local frame) dropped: {:.0} ground returns a m² 1–3 m about it, the plot's median cell {median:.0}",
-                    s[0],
-                    s[1],
-                    n as f64 / area
-                );
-            }
-            kept
-        })
-        .collect()
-}
-
 /// Where two stems' lines (each from its centre along its lit side) cross ahead of both.
 fn crossing(a: &LitSide, b: &LitSide) -> Option<[f64; 2]> {
     let (u, v) = (a.toward, b.toward);
@@ -474,35 +418,6 @@ mod tests {
             .collect();
         let none = scan_positions(&scattered);
         assert!(none.is_empty(), "{none:?}");
-    }
-
-    #[test]
-    fn a_found_position_stands_where_the_ground_returns_crowd() {
-        // A scan's ground returns from (2, 3) on a 5 cm grid, every one out to 2 m, then
-        // thinning with the cube of the distance, past a 0.8 m blind spot, over a 30 m plot; two found positions, one of them where none was.
-        let mut ground: Vec<[f64; 2]> = Vec::new();
-        let mut k = 0u64;
-        for i in 0..600 {
-            for j in 0..600 {
-                let (x, y) = (-15.0 + 0.05 * i as f64, -15.0 + 0.05 * j as f64);
-                let d = (x - 2.0).hypot(y - 3.0);
-                k = k
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let keep = (2.0 / d).powi(3);
-                if d > 0.8 && ((k >> 11) as f64 / (1u64 << 53) as f64) < keep.min(1.0) {
-                    ground.push([x, y]);
-                }
-            }
-        }
-        let kept = confirmed_by_ground(vec![[2.1, 2.9], [-8.0, 6.0]], &ground);
-        assert_eq!(kept, vec![[2.1, 2.9]]);
-        assert_eq!(
-            confirmed_by_ground(vec![[-8.0, 6.0]], &[]),
-            vec![[-8.0, 6.0]],
-            "no ground: kept"
-        );
-        assert!(confirmed_by_ground(vec![], &ground).is_empty());
     }
 
     #[test]
