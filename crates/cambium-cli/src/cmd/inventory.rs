@@ -77,8 +77,9 @@ pub struct Args {
     pub intensity_weights: bool,
     /// Scan position `x,y,z` (input CRS; repeat for several scans) of a TLS cloud: a tree's top
     /// counts as seen only where the scanner saw open space above it. By default the positions
-    /// are an E57 file's scan poses, else a single scan's position is found where its stems'
-    /// lit sides face; `none` turns the test off.
+    /// are an E57 file's scan poses, else they are found: a single scan's where its stems' lit
+    /// sides face, merged scans' where each crowds the ground round its tripod (a cloud thinned
+    /// evenly shows no such crowd: give them); `none` turns the test off.
     #[arg(long, allow_hyphen_values = true)]
     pub scanner: Vec<String>,
     /// Write the cloud with ground (2) and stem (20) classes and `tree_id` extra bytes.

@@ -440,6 +440,24 @@ mod tests {
     }
 
     #[test]
+    fn a_stems_shadow_by_the_tripod_is_not_its_blind_spot() {
+        // A 1 m stem 1.3 m east of the scanner: no ground returns behind it. Its shadow, 3 m
+        // out, is deeper than the blind spot, but open outward.
+        let (r, d) = (0.5f64, 1.3f64);
+        let half = (r / d).asin();
+        let ground: Vec<[f64; 2]> = ground_of(&[[0.0, 0.0]], 0.9)
+            .into_iter()
+            .filter(|q| !(q[1].atan2(q[0]).abs() < half && q[0].hypot(q[1]) > d - r))
+            .collect();
+        // Looked for from a metre east, as a crowd's mean drawn off by something near.
+        let c = blind_spot_centre(&ground, [1.0, 0.0]).unwrap();
+        assert!(c[0].hypot(c[1]) < 0.15, "{c:?}");
+        let found = from_ground(&ground, 100);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(found[0][0].hypot(found[0][1]) < 0.15, "{found:?}");
+    }
+
+    #[test]
     fn evenly_thinned_ground_or_none_holds_no_scanner() {
         let even: Vec<[f64; 2]> = (0..200)
             .flat_map(|i| (0..200).map(move |j| [0.2 * i as f64, 0.2 * j as f64]))
