@@ -352,9 +352,42 @@ fn treetop_reach(h: f64) -> f64 {
     1.0 + 0.04 * h
 }
 
+/// Which treetop is each stem's (`None`: none), and which tops are a stem's crown's (its own
+/// or a lesser maximum of it): each top belongs to the stem whose axis, extended to the top's
+/// height, passes nearest (within [`treetop_reach`]), closest pairs first; a stem with a
+/// nearer top already keeps that one, and the farther top is a second maximum of its crown,
+/// no other stem's. (Handed on to the next stem, as before, it gave a tree of 22.5 m beside a
+/// 28.2 m one that tree's second maximum, 27.2 m, seen: simulated 5-scan TLS, seed 12,
+/// height RMSE 1.80 → 1.52 m; single-scan TLS seeds 11–22, 4-scan seeds 11–14, MLS 11–15 and
+/// ULS 50 m 11–13 unchanged.)
+fn treetops_of_stems(tops: &[crate::canopy::Top], axes: &[Axis]) -> (Vec<Option<usize>>, Vec<bool>) {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (ti, t) in tops.iter().enumerate() {
+        for (si, a) in axes.iter().enumerate() {
+            let (ax, ay) = a.at(t.h);
+            let d = (t.x - ax).hypot(t.y - ay);
+            if d <= treetop_reach(t.h) {
+                pairs.push((d, si, ti));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut own = vec![None; axes.len()];
+    let mut top_done = vec![false; tops.len()];
+    for (_, si, ti) in pairs {
+        if top_done[ti] {
+            continue;
+        }
+        top_done[ti] = true;
+        if own[si].is_none() {
+            own[si] = Some(ti);
+        }
+    }
+    (own, top_done)
+}
+
 /// Sets heights from treetops of the canopy height model: each local maximum goes to the stem
-/// whose axis, extended to the top's height, passes nearest (within [`treetop_reach`]),
-/// closest pairs first, one top a stem. Occlusion inside a crown often cuts the voxel graph
+/// whose axis, extended to the top's height, passes nearest ([`treetops_of_stems`]). Occlusion inside a crown often cuts the voxel graph
 /// between a stem and its own top; the CHM still sees the top, and the axis says whose it is.
 /// A stem left without a treetop is then asked whether its crown's top is its own apex: the
 /// highest return within [`APEX_RADIUS`], and no other stem's treetop. The treetop window (2–6 m
@@ -379,29 +412,13 @@ pub fn heights_from_treetops(
         max: 6.0,
     };
     let tops = crate::canopy::local_maxima(&chm, &w, 2.0);
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (ti, t) in tops.iter().enumerate() {
-        for (si, a) in axes.iter().enumerate() {
-            let (ax, ay) = a.at(t.h);
-            let d = (t.x - ax).hypot(t.y - ay);
-            if d <= treetop_reach(t.h) {
-                pairs.push((d, si, ti));
-            }
+    let (own, top_done) = treetops_of_stems(&tops, axes);
+    for (t, ti) in heights.trees.iter_mut().zip(own) {
+        if let Some(ti) = ti {
+            t.from_top = Some(tops[ti].h);
+            t.height = Some(tops[ti].h);
+            t.top_seen = true;
         }
-    }
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut stem_done = vec![false; axes.len()];
-    let mut top_done = vec![false; tops.len()];
-    for (_, si, ti) in pairs {
-        if stem_done[si] || top_done[ti] {
-            continue;
-        }
-        stem_done[si] = true;
-        top_done[ti] = true;
-        let t = &mut heights.trees[si];
-        t.from_top = Some(tops[ti].h);
-        t.height = Some(tops[ti].h);
-        t.top_seen = true;
     }
     let taken: Vec<(usize, usize)> = tops
         .iter()
@@ -1019,6 +1036,31 @@ mod tests {
             let h = height(3.0, t);
             assert!((h - apex).abs() < 0.3, "tree {t}: {h} m, not {apex}");
         }
+    }
+
+    #[test]
+    fn a_second_maximum_of_a_crown_is_no_neighbours_treetop() {
+        // Two upright stems 4 m apart. The first's crown has two maxima, 28 m over its stem and
+        // 27 m 1.5 m toward the second (2.5 m from it); the second, shorter, has no top of its
+        // own in the canopy model.
+        let axis = |x: f64| Axis {
+            x,
+            y: 0.0,
+            slope_x: 0.0,
+            slope_y: 0.0,
+            r: 0.15,
+        };
+        let axes = [axis(0.0), axis(4.0)];
+        let top = |x: f64, h: f64| crate::canopy::Top { x, y: 0.0, h };
+        let (own, done) = treetops_of_stems(&[top(0.2, 28.0), top(1.5, 27.0)], &axes);
+        assert_eq!(own, vec![Some(0), None]);
+        assert_eq!(done, vec![true, true], "both maxima are the first crown's");
+        // A top nearer the second stem is the second's.
+        let (own, _) = treetops_of_stems(&[top(0.2, 28.0), top(2.5, 27.0)], &axes);
+        assert_eq!(own, vec![Some(0), Some(1)]);
+        // Out of every stem's reach: no one's.
+        let (own, done) = treetops_of_stems(&[top(20.0, 20.0)], &axes);
+        assert_eq!((own, done), (vec![None, None], vec![false]));
     }
 
     #[test]
