@@ -712,6 +712,17 @@ impl StandCurve {
 mod tests {
     use super::*;
 
+    /// An upright stem of 30 cm at (x, 0).
+    fn axis(x: f64) -> Axis {
+        Axis {
+            x,
+            y: 0.0,
+            slope_x: 0.0,
+            slope_y: 0.0,
+            r: 0.15,
+        }
+    }
+
     #[test]
     fn voxel_columns_find_what_a_hash_finds() {
         // Sorted keys with gaps in x, y and z, negative coordinates, one long column.
@@ -985,13 +996,6 @@ mod tests {
     /// axis keeps it with the stem beneath it.
     #[test]
     fn an_outward_cost_keeps_a_crown_with_the_stem_beneath_it() {
-        let axis = |x: f64| Axis {
-            x,
-            y: 0.0,
-            slope_x: 0.0,
-            slope_y: 0.0,
-            r: 0.15,
-        };
         let axes = [axis(0.0), axis(2.6)];
         let (mut pts, mut stem_of) = (Vec::new(), Vec::new());
         let mut ring = |pts: &mut Vec<[f64; 3]>, c: [f64; 3], r: f64, id: u32| {
@@ -1043,13 +1047,6 @@ mod tests {
         // Two upright stems 4 m apart. The first's crown has two maxima, 28 m over its stem and
         // 27 m 1.5 m toward the second (2.5 m from it); the second, shorter, has no top of its
         // own in the canopy model.
-        let axis = |x: f64| Axis {
-            x,
-            y: 0.0,
-            slope_x: 0.0,
-            slope_y: 0.0,
-            r: 0.15,
-        };
         let axes = [axis(0.0), axis(4.0)];
         let top = |x: f64, h: f64| crate::canopy::Top { x, y: 0.0, h };
         let (own, done) = treetops_of_stems(&[top(0.2, 28.0), top(1.5, 27.0)], &axes);
