@@ -137,7 +137,7 @@ pub struct Inventory {
     /// `Platform::Tls`, the cloud's own scan origins (E57 scan poses) or else the scans'
     /// positions found: a single scan's where its stems' lit sides face
     /// (`visibility::scan_positions`), merged scans' where each crowds the ground round its
-    /// tripod (`tripods::from_ground`); none for the other
+    /// tripod (`tripods::Ground::tripods`); none for the other
     /// platforms. `Some(vec![])`: none. With more than one position (given or found), stems are
     /// measured without the calliper: merged scans see them from several sides.
     #[serde(default)]
@@ -718,11 +718,12 @@ pub fn inventory(
             // ground (a stem lit by two scans points between them); when the cloud was thinned
             // evenly there is no crowd, and the lit sides' crossings widen what counts as seen.
             let single = found.len() == 1;
-            let confirmed = tripods::confirmed_by_ground(found, &low);
+            let ground = tripods::Ground::new(&low);
+            let confirmed = ground.confirmed(found);
             let positions = if single && !confirmed.is_empty() {
                 confirmed
             } else {
-                let crowds = tripods::from_ground(&low, MAX_SCANNERS);
+                let crowds = ground.tripods(MAX_SCANNERS);
                 tracing::info!("{} scan positions where the ground returns crowd", crowds.len());
                 if crowds.is_empty() {
                     confirmed

@@ -277,77 +277,95 @@ fn blind_spot_centre(ground: &[[f64; 2]], s: [f64; 2]) -> Option<[f64; 2]> {
     ])
 }
 
-/// The positions (x, y) where scanners stood, from the returns at the ground (`ground`: x, y):
-/// the centres of the crowds of ground returns that look like a tripod's
-/// ([`looks_like_a_tripod`]), at most `max` of them, densest first. Empty when the cloud was
-/// thinned evenly (no crowds) or holds no ground.
-pub fn from_ground(ground: &[[f64; 2]], max: usize) -> Vec<[f64; 2]> {
-    let c = Counts::new(ground);
-    let typical = c.median_density();
-    if typical == 0.0 {
-        return Vec::new();
+/// The returns at the ground of a terrestrial cloud (x, y), counted once for both questions
+/// asked of them: where did scanners stand, and did one stand at a given place?
+pub struct Ground<'a> {
+    points: &'a [[f64; 2]],
+    counts: Counts,
+    /// The plot's typical ground density (returns per m²; 0 with no ground).
+    typical: f64,
+}
+
+impl<'a> Ground<'a> {
+    pub fn new(points: &'a [[f64; 2]]) -> Ground<'a> {
+        let counts = Counts::new(points);
+        let typical = counts.median_density();
+        Ground {
+            points,
+            counts,
+            typical,
+        }
     }
-    let least = NEAR_FIELD_RATIO * typical * CELL_M * CELL_M;
-    let mut starts: Vec<((i64, i64), u32)> = c
-        .cells
-        .iter()
-        .filter(|(_, v)| v.0 as f64 >= least)
-        .map(|(&k, v)| (k, v.0))
-        .collect();
-    starts.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
-    let mut settled: Vec<[f64; 2]> = Vec::new();
-    let mut found = Vec::new();
-    for &((col, row), _) in starts.iter().take(MAX_STARTS) {
-        if found.len() >= max {
-            break;
+
+    /// The positions (x, y) where scanners stood: the centres of the crowds of ground returns
+    /// that look like a tripod's ([`looks_like_a_tripod`]), at most `max` of them, densest first.
+    /// Empty when the cloud was thinned evenly (no crowds) or holds no ground.
+    pub fn tripods(&self, max: usize) -> Vec<[f64; 2]> {
+        let (c, ground, typical) = (&self.counts, self.points, self.typical);
+        if typical == 0.0 {
+            return Vec::new();
         }
-        let start = [(col as f64 + 0.5) * CELL_M, (row as f64 + 0.5) * CELL_M];
-        let within =
-            |v: &[[f64; 2]], p: [f64; 2], d: f64| v.iter().any(|q| (q[0] - p[0]).hypot(q[1] - p[1]) < d);
-        // A cell of a crowd already found, or next to a start already followed, leads to the
-        // same centre.
-        if within(&found, start, NEAR_FIELD_M.1) || within(&settled, start, NEAR_FIELD_M.0) {
-            continue;
-        }
-        let s = c.settle(start, WINDOW_M);
-        if within(&settled, s, 0.5 * NEAR_FIELD_M.0) {
-            continue;
-        }
-        settled.push(s);
-        if median(sector_densities(&c, s, NEAR_FIELD_M.0, NEAR_FIELD_M.1)) < NEAR_FIELD_RATIO * typical {
-            continue;
-        }
-        let refined = blind_spot_centre(ground, s);
-        let t = refined.unwrap_or(s);
-        let tripod = looks_like_a_tripod(&c, t, typical);
-        tracing::debug!(
+        let least = NEAR_FIELD_RATIO * typical * CELL_M * CELL_M;
+        let mut starts: Vec<((i64, i64), u32)> = c
+            .cells
+            .iter()
+            .filter(|(_, v)| v.0 as f64 >= least)
+            .map(|(&k, v)| (k, v.0))
+            .collect();
+        starts.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let mut settled: Vec<[f64; 2]> = Vec::new();
+        let mut found = Vec::new();
+        for &((col, row), _) in starts.iter().take(MAX_STARTS) {
+            if found.len() >= max {
+                break;
+            }
+            let start = [(col as f64 + 0.5) * CELL_M, (row as f64 + 0.5) * CELL_M];
+            let within =
+                |v: &[[f64; 2]], p: [f64; 2], d: f64| v.iter().any(|q| (q[0] - p[0]).hypot(q[1] - p[1]) < d);
+            // A cell of a crowd already found, or next to a start already followed, leads to the
+            // same centre.
+            if within(&found, start, NEAR_FIELD_M.1) || within(&settled, start, NEAR_FIELD_M.0) {
+                continue;
+            }
+            let s = c.settle(start, WINDOW_M);
+            if within(&settled, s, 0.5 * NEAR_FIELD_M.0) {
+                continue;
+            }
+            settled.push(s);
+            // Too thin a crowd to be a tripod's: not worth the blind spot's pass over the ground.
+            if median(sector_densities(c, s, NEAR_FIELD_M.0, NEAR_FIELD_M.1)) < NEAR_FIELD_RATIO * typical {
+                continue;
+            }
+            let refined = blind_spot_centre(ground, s);
+            let t = refined.unwrap_or(s);
+            let tripod = looks_like_a_tripod(c, t, typical);
+            tracing::debug!(
             "a crowd of ground returns settled at ({:.2}, {:.2}), its blind spot's centre {refined:.2?}: {}",
             s[0],
             s[1],
             if tripod { "a tripod" } else { "no tripod" }
         );
-        if tripod && !within(&found, t, NEAR_FIELD_M.0) {
-            found.push(t);
+            if tripod && !within(&found, t, NEAR_FIELD_M.0) {
+                found.push(t);
+            }
         }
+        found
     }
-    found
-}
 
-/// The found positions where a scanner stood ([`looks_like_a_tripod`]). A position found where
-/// some stems' lit sides happen to cross holds no such crowd (simulated single scan, seed 21: a
-/// second position 8.9 m from the scanner, which took 'seen' tops of 21 m for trees of 30 m).
-/// `ground` holds the returns at the ground (x, y). With none, every position is kept.
-pub fn confirmed_by_ground(positions: Vec<[f64; 2]>, ground: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    if ground.is_empty() || positions.is_empty() {
-        return positions;
-    }
-    let c = Counts::new(ground);
-    let median = c.median_density();
-    positions
+    /// The positions where a scanner stood ([`looks_like_a_tripod`]). A position found where
+    /// some stems' lit sides happen to cross holds no such crowd (simulated single scan, seed 21: a
+    /// second position 8.9 m from the scanner, which took 'seen' tops of 21 m for trees of 30 m).
+    /// With no ground, every position is kept.
+    pub fn confirmed(&self, positions: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+        if self.points.is_empty() {
+            return positions;
+        }
+        let (c, median) = (&self.counts, self.typical);
+        positions
         .into_iter()
         .filter(|&s| {
-            let kept = looks_like_a_tripod(&c, s, median);
-            let ring = self::median(sector_densities(&c, s, NEAR_FIELD_M.0, NEAR_FIELD_M.1));
+            let kept = looks_like_a_tripod(c, s, median);
+            let ring = self::median(sector_densities(c, s, NEAR_FIELD_M.0, NEAR_FIELD_M.1));
             if kept {
                 tracing::debug!(
                     "scan position ({:.2}, {:.2}) (local frame): {ring:.0} ground returns a m² 1–3 m (median sector) about it, the plot's median cell {median:.0}",
@@ -364,6 +382,7 @@ pub fn confirmed_by_ground(positions: Vec<[f64; 2]>, ground: &[[f64; 2]]) -> Vec
             kept
         })
         .collect()
+    }
 }
 
 #[cfg(test)]
@@ -406,14 +425,14 @@ mod tests {
     #[test]
     fn a_found_position_stands_where_the_ground_returns_crowd() {
         let ground = ground_of(&[[2.0, 3.0]], 0.8);
-        let kept = confirmed_by_ground(vec![[2.1, 2.9], [-8.0, 6.0]], &ground);
+        let kept = Ground::new(&ground).confirmed(vec![[2.1, 2.9], [-8.0, 6.0]]);
         assert_eq!(kept, vec![[2.1, 2.9]]);
         assert_eq!(
-            confirmed_by_ground(vec![[-8.0, 6.0]], &[]),
+            Ground::new(&[]).confirmed(vec![[-8.0, 6.0]]),
             vec![[-8.0, 6.0]],
             "no ground: kept"
         );
-        assert!(confirmed_by_ground(vec![], &ground).is_empty());
+        assert!(Ground::new(&ground).confirmed(vec![]).is_empty());
     }
 
     #[test]
@@ -423,7 +442,7 @@ mod tests {
         // (1.8 m).
         let scans = [[-7.5, -7.5], [7.5, -7.5], [7.5, 7.5], [-7.5, 7.5]];
         for blind in [0.9, 1.8] {
-            let found = from_ground(&ground_of(&scans, blind), 100);
+            let found = Ground::new(&ground_of(&scans, blind)).tripods(100);
             assert_eq!(found.len(), 4, "blind spot {blind} m: {found:?}");
             for s in scans {
                 assert!(
@@ -432,10 +451,14 @@ mod tests {
                 );
             }
         }
-        assert_eq!(from_ground(&ground_of(&scans, 0.9), 2).len(), 2, "at most max");
+        assert_eq!(
+            Ground::new(&ground_of(&scans, 0.9)).tripods(2).len(),
+            2,
+            "at most max"
+        );
         // Two scans 5 m apart: two crowds, not one between them.
         let close = [[0.0, 0.0], [5.0, 0.0]];
-        let found = from_ground(&ground_of(&close, 0.9), 100);
+        let found = Ground::new(&ground_of(&close, 0.9)).tripods(100);
         assert_eq!(found.len(), 2, "{found:?}");
     }
 
@@ -452,7 +475,7 @@ mod tests {
         // Looked for from a metre east, as a crowd's mean drawn off by something near.
         let c = blind_spot_centre(&ground, [1.0, 0.0]).unwrap();
         assert!(c[0].hypot(c[1]) < 0.15, "{c:?}");
-        let found = from_ground(&ground, 100);
+        let found = Ground::new(&ground).tripods(100);
         assert_eq!(found.len(), 1, "{found:?}");
         assert!(found[0][0].hypot(found[0][1]) < 0.15, "{found:?}");
     }
@@ -462,8 +485,8 @@ mod tests {
         let even: Vec<[f64; 2]> = (0..200)
             .flat_map(|i| (0..200).map(move |j| [0.2 * i as f64, 0.2 * j as f64]))
             .collect();
-        assert!(from_ground(&even, 100).is_empty());
-        assert!(from_ground(&[], 100).is_empty());
-        assert!(from_ground(&[[1.0, 1.0]], 100).is_empty());
+        assert!(Ground::new(&even).tripods(100).is_empty());
+        assert!(Ground::new(&[]).tripods(100).is_empty());
+        assert!(Ground::new(&[[1.0, 1.0]]).tripods(100).is_empty());
     }
 }
