@@ -4,7 +4,7 @@
 //! Run: `cargo run --release -p cambium-sim --example treetops_eval [SEEDS [FIRST]]` (SEEDS scenes from seed FIRST, 1)
 //! Env: DENSITY (stems/ha, 350), CONIFER (fraction, 0.6), PULSES (per m², 15), SLOPE (0.08),
 //! CROWN_K (foliage extinction, 1/m; the simulator's 0.9 by default, 100 for opaque crowns),
-//! DSM (1: maxima on elevations), and the detector's RES, CLOSING, SIGMA, WA, WB, HMIN, PA, PF, APEX (0: heights of the
+//! DSM (1: maxima on elevations), and the detector's RES, CLOSING_M, SIGMA, WA, WB, HMIN, PA, PF, APEX (0: heights of the
 //! highest returns), EXTINCTION (the foliage's, 1/m, for the apex heights; estimated when unset, 0 for none).
 
 use cambium::canopy::{self, tops_as_rows, CanopyPoints, Treetops, Window};
@@ -40,7 +40,7 @@ fn main() {
     let d = Treetops::default();
     let tp = Treetops {
         res: env("RES", d.res),
-        closing: env("CLOSING", d.closing as f64) as usize,
+        closing_m: env("CLOSING_M", d.closing_m),
         sigma: env("SIGMA", d.sigma),
         window: Window::Linear {
             a: env("WA", 1.0),

@@ -1,7 +1,7 @@
 //! Treetops on simulated ALS against the truth: the default detector finds at least as much of
 //! the upper canopy as lidR's lmf(ws = 5), and stays precise on a steep slope where the
 //! normalised surface tilts crowns (it looks for maxima on elevations); its heights, taken at
-//! the estimated apex, are within 0.9 m of the truth.
+//! the estimated apex, are within 0.9 m of the truth; a 1 m grid finds about the same tops.
 
 use cambium::canopy::{self, tops_as_rows, CanopyPoints, Treetops, Window};
 use cambium::eval::{evaluate, EvalParams, Report};
@@ -11,6 +11,10 @@ use cambium_sim::sensor::als::AlsParams;
 use cambium_sim::terrain::TerrainParams;
 
 fn score(slope: f64, seed: u64) -> (Report, Report) {
+    score_with(slope, seed, &Treetops::default())
+}
+
+fn score_with(slope: f64, seed: u64, tp: &Treetops) -> (Report, Report) {
     let fp = ForestParams {
         plot_size_m: 60.0,
         terrain: TerrainParams {
@@ -35,7 +39,7 @@ fn score(slope: f64, seed: u64) -> (Report, Report) {
         first: Some(&s.return_number),
         ..CanopyPoints::new(&s.x, &s.y, &s.hag)
     };
-    let (ours, _) = canopy::detect_treetops(&pts, Some(&s.z), &Treetops::default()).unwrap();
+    let (ours, _) = canopy::detect_treetops(&pts, Some(&s.z), tp).unwrap();
     (
         evaluate(&tops_as_rows(lmf.iter().filter(inside)), &s.reference, &p),
         evaluate(&tops_as_rows(ours.iter().filter(inside)), &s.reference, &p),
@@ -69,4 +73,31 @@ fn default_detector_against_lmf_on_gentle_and_steep_ground() {
             ours.height.bias
         );
     }
+}
+
+/// A coarser grid finds about the same trees: its window still spans the 8 neighbours and its
+/// closing the same metres (before, at 1 m every cell below 10 m was a top: precision 0.5).
+#[test]
+fn a_one_metre_grid_finds_about_the_same_tops() {
+    let (_, fine) = score(0.08, 2);
+    let coarse_grid = Treetops {
+        res: 1.0,
+        ..Treetops::default()
+    };
+    let (_, coarse) = score_with(0.08, 2, &coarse_grid);
+    println!(
+        "0.5 m: P {:.3} R {:.3} F1 {:.3} | 1 m: P {:.3} R {:.3} F1 {:.3}",
+        fine.precision, fine.recall, fine.f1, coarse.precision, coarse.recall, coarse.f1
+    );
+    assert!(
+        coarse.precision >= 0.9,
+        "1 m grid: precision {}",
+        coarse.precision
+    );
+    assert!(
+        coarse.f1 >= fine.f1 - 0.15,
+        "1 m grid: F1 {} vs {}",
+        coarse.f1,
+        fine.f1
+    );
 }

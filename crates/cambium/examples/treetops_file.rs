@@ -45,7 +45,7 @@ fn main() {
     let d = Treetops::default();
     let tp = Treetops {
         res: env("RES", d.res),
-        closing: env("CLOSING", d.closing as f64) as usize,
+        closing_m: env("CLOSING_M", d.closing_m),
         sigma: env("SIGMA", d.sigma),
         window: Window::Linear {
             a: env("WA", 1.0),

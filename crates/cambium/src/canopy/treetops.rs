@@ -50,10 +50,30 @@ pub fn local_maxima(r: &Raster, w: &Window, hmin: f64) -> Vec<Top> {
 
 /// Local maxima of `surface` whose `height` (above ground, same grid) is at least `hmin`, the
 /// window sized by that height. On a DSM with a CHM as `height`, crowns on a slope keep their
-/// shape (lidaRtRee's `tree_segmentation(dem, dtm)`).
+/// shape (lidaRtRee's `tree_segmentation(dem, dtm)`). A plateau (equal cells, each within
+/// another's window) is one top, at its cell nearest the plateau's centre: a closing at a
+/// coarse resolution leaves plateaus wider than the window, and each of their cells would
+/// otherwise be a top.
 pub fn local_maxima_with(surface: &Raster, height: &Raster, w: &Window, hmin: f64) -> Vec<Top> {
     let r = surface;
-    let mut tops = Vec::new();
+    // The window's cells within `rad` metres of (col, row), inside the raster.
+    let window = |col: usize, row: usize, rad: f64| {
+        let k = (rad / r.res).floor() as isize;
+        (-k..=k)
+            .flat_map(move |dr| (-k..=k).map(move |dc| (dr, dc)))
+            .filter(move |&(dr, dc)| {
+                (dr, dc) != (0, 0) && ((dr * dr + dc * dc) as f64).sqrt() * r.res <= rad + 1e-9
+            })
+            .map(move |(dr, dc)| (col as isize + dc, row as isize + dr))
+            .filter(|&(cc, rr)| rr >= 0 && cc >= 0 && rr < r.ny as isize && cc < r.nx as isize)
+            .map(|(cc, rr)| (cc as usize, rr as usize))
+    };
+    // At least the 8 neighbours: a window narrower than the cells would make every cell a top.
+    let reach = |hv: f32| (0.5 * w.diameter(hv as f64)).max(r.res * std::f64::consts::SQRT_2);
+    let radius = |col: usize, row: usize| height.get(col, row).map(reach);
+    // Cells with no higher cell in their window.
+    let mut candidate = vec![false; r.nx * r.ny];
+    let mut order = Vec::new();
     for row in 0..r.ny {
         for col in 0..r.nx {
             let Some(v) = r.get(col, row) else { continue };
@@ -61,35 +81,51 @@ pub fn local_maxima_with(surface: &Raster, height: &Raster, w: &Window, hmin: f6
             if (hv as f64) < hmin {
                 continue;
             }
-            let rad = 0.5 * w.diameter(hv as f64);
-            let k = (rad / r.res).floor() as isize;
-            let mut is_top = true;
-            'win: for dr in -k..=k {
-                for dc in -k..=k {
-                    if dr == 0 && dc == 0 {
-                        continue;
-                    }
-                    if ((dr * dr + dc * dc) as f64).sqrt() * r.res > rad + 1e-9 {
-                        continue;
-                    }
-                    let (rr, cc) = (row as isize + dr, col as isize + dc);
-                    if rr < 0 || cc < 0 || rr >= r.ny as isize || cc >= r.nx as isize {
-                        continue;
-                    }
-                    if let Some(u) = r.get(cc as usize, rr as usize) {
-                        let earlier = (rr, cc) < (row as isize, col as isize);
-                        if u > v || (u == v && earlier) {
-                            is_top = false;
-                            break 'win;
-                        }
-                    }
-                }
-            }
-            if is_top {
-                let (x, y) = r.center(col, row);
-                tops.push(Top { x, y, h: hv as f64 });
+            if window(col, row, reach(hv)).all(|(cc, rr)| r.get(cc, rr).is_none_or(|u| u <= v)) {
+                candidate[row * r.nx + col] = true;
+                order.push((col, row));
             }
         }
+    }
+    // Plateaus: candidates of equal value reached window by window.
+    let mut seen = vec![false; r.nx * r.ny];
+    let mut tops = Vec::new();
+    for &(col, row) in &order {
+        if seen[row * r.nx + col] {
+            continue;
+        }
+        let v = r.get(col, row);
+        seen[row * r.nx + col] = true;
+        let mut plateau = vec![(col, row)];
+        let mut next = 0;
+        while next < plateau.len() {
+            let (c, rw) = plateau[next];
+            next += 1;
+            let rad = radius(c, rw).unwrap_or(0.0);
+            for (cc, rr) in window(c, rw, rad) {
+                let i = rr * r.nx + cc;
+                if candidate[i] && !seen[i] && r.get(cc, rr) == v {
+                    seen[i] = true;
+                    plateau.push((cc, rr));
+                }
+            }
+        }
+        let n = plateau.len() as f64;
+        let mc = plateau.iter().map(|p| p.0 as f64).sum::<f64>() / n;
+        let mr = plateau.iter().map(|p| p.1 as f64).sum::<f64>() / n;
+        let &(c, rw) = plateau
+            .iter()
+            .min_by(|a, b| {
+                let d = |p: &&(usize, usize)| (p.0 as f64 - mc).powi(2) + (p.1 as f64 - mr).powi(2);
+                d(a).total_cmp(&d(b)).then((a.1, a.0).cmp(&(b.1, b.0)))
+            })
+            .expect("a plateau has its first cell");
+        let (x, y) = r.center(c, rw);
+        tops.push(Top {
+            x,
+            y,
+            h: height.get(c, rw).unwrap_or(0.0) as f64,
+        });
     }
     tops
 }
@@ -109,6 +145,38 @@ mod tests {
         assert_eq!(t.len(), 2, "{t:?}");
         r.data.iter_mut().for_each(|v| *v = 5.0);
         assert_eq!(local_maxima(&r, &Window::Fixed(30.0), 2.0).len(), 1);
+    }
+
+    #[test]
+    fn a_plateau_wider_than_the_window_is_one_top_at_its_centre() {
+        // A flat 4 m disc at 20 m (what a closing leaves on a coarse grid), a 2 m window.
+        let r = Raster::from_fn(0.0, 0.0, 19.9, 19.9, 0.5, |x, y| {
+            let d = (x - 10.0).hypot(y - 10.0);
+            if d <= 2.0 {
+                20.0
+            } else {
+                (20.0 - 2.0 * (d - 2.0)).max(0.0)
+            }
+        });
+        let t = local_maxima(&r, &Window::Fixed(2.0), 2.0);
+        assert_eq!(t.len(), 1, "{t:?}");
+        assert!((t[0].x - 10.0).hypot(t[0].y - 10.0) < 0.5, "{t:?}");
+    }
+
+    #[test]
+    fn a_window_narrower_than_a_cell_still_spans_the_neighbours() {
+        // One cone on 1 m cells; a 0.5 m window holds no other cell's centre.
+        let r = Raster::from_fn(0.0, 0.0, 9.9, 9.9, 1.0, |x, y| 15.0 - (x - 5.0).hypot(y - 5.0));
+        assert_eq!(local_maxima(&r, &Window::Fixed(0.5), 2.0).len(), 1);
+    }
+
+    #[test]
+    fn the_closing_disc_is_in_metres() {
+        assert_eq!(closing_cells(2.5, 0.5), 5);
+        assert_eq!(closing_cells(2.5, 1.0), 3);
+        assert_eq!(closing_cells(2.5, 2.0), 1);
+        assert_eq!(closing_cells(0.0, 0.5), 1);
+        assert_eq!(closing_cells(f64::NAN, 0.5), 1);
     }
 }
 
@@ -208,8 +276,10 @@ impl std::str::FromStr for Window {
 pub struct Treetops {
     /// Surface cell size (m).
     pub res: f64,
-    /// Closing disc across (cells) and Gaussian σ (m).
-    pub closing: usize,
+    /// Closing disc across (m; the nearest odd number of cells, none below 2) and Gaussian σ
+    /// (m). lidaRtRee closes with 5 cells of 0.5 m; in metres, a coarser grid closes the same
+    /// gaps instead of a wider disc's.
+    pub closing_m: f64,
     pub sigma: f64,
     /// Window of the local-maximum test, diameter as a function of height above ground.
     pub window: Window,
@@ -238,7 +308,7 @@ impl Default for Treetops {
     fn default() -> Self {
         Treetops {
             res: 0.5,
-            closing: 5,
+            closing_m: 2.5,
             sigma: 0.3,
             window: Window::Linear {
                 a: 1.0,
@@ -275,8 +345,9 @@ pub fn detect_treetops(
 pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) -> (Vec<Top>, Raster) {
     use super::smooth::{smooth, Smooth};
     let mut surface = fill_holes(&grid.key, 2);
-    if p.closing > 1 {
-        surface = smooth(&surface, &Smooth::Closing { size: p.closing });
+    let closing = closing_cells(p.closing_m, grid.key.res);
+    if closing > 1 {
+        surface = smooth(&surface, &Smooth::Closing { size: closing });
     }
     if p.sigma > 0.0 {
         surface = smooth(&surface, &Smooth::Gaussian { sigma: p.sigma });
@@ -323,6 +394,14 @@ pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) ->
         }
     }
     (tops, surface)
+}
+
+/// A disc `d` metres across in cells of `res`: the nearest odd count (1 for none).
+fn closing_cells(d: f64, res: f64) -> usize {
+    if !(d > 0.0 && res > 0.0) {
+        return 1;
+    }
+    (((d / res - 1.0) / 2.0).round().max(0.0) as usize) * 2 + 1
 }
 
 /// Empty cells take the mean of their filled neighbours, `passes` times (density gaps inside
