@@ -492,3 +492,96 @@ fn streamed_and_whole_cloud_treetops_agree() {
         }
     }
 }
+
+/// Treetops and crowns on a canopy height model (lidR's `locate_trees(chm, ..)` and
+/// `dalponte2016(chm, ttops)`): the detector on the p2r CHM finds the tops it finds on the
+/// points (positions at the CHM's cells), lmf runs on the cells, the crowns grown on the CHM
+/// are those grown from the cloud, and a TIFF that is no CHM is refused with the reason.
+#[test]
+fn treetops_and_crowns_on_a_canopy_height_model() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    simulate_als(d.path(), 5);
+    let (code, _, err) = cambium(&["normalize", &p("als.laz"), "-o", &p("norm.laz"), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = cambium(&["chm", &p("norm.laz"), "-o", &p("chm.tif"), "--normalized", "-q"]);
+    assert_eq!(code, 0, "{err}");
+    let run = |input: &str, out: &str, extra: &[&str]| {
+        let mut args = vec!["treetops", input, "-o", out, "-q", "--normalized"];
+        args.extend(extra);
+        let (code, _, err) = cambium(&args);
+        assert_eq!(code, 0, "{input} {extra:?}: {err}");
+        read_csv(Path::new(out)).1
+    };
+    let on_points = run(&p("norm.laz"), &p("points.csv"), &["--highest-return"]);
+    let on_chm = run(&p("chm.tif"), &p("chm.csv"), &[]);
+    assert!(on_points.len() > 10, "{} tops", on_points.len());
+    let xyh = |r: &Vec<String>| -> (f64, f64, f64) {
+        (
+            r[1].parse().unwrap(),
+            r[2].parse().unwrap(),
+            r[3].parse().unwrap(),
+        )
+    };
+    let matched = on_chm
+        .iter()
+        .map(xyh)
+        .filter(|c| {
+            on_points
+                .iter()
+                .map(xyh)
+                .any(|q| (q.0 - c.0).hypot(q.1 - c.1) < 1.0 && (q.2 - c.2).abs() < 0.5)
+        })
+        .count();
+    assert!(
+        matched as f64 >= 0.9 * on_points.len() as f64 && on_chm.len() <= on_points.len() + 2,
+        "{matched} of {} CHM tops at one of the {} on the points",
+        on_chm.len(),
+        on_points.len()
+    );
+    let lmf = run(&p("chm.tif"), &p("lmf.csv"), &["--ws", "5"]);
+    assert!(
+        lmf.len() > 10 && lmf.len() <= on_chm.len() + 5,
+        "{} lmf tops",
+        lmf.len()
+    );
+
+    let crowns = |input: &str, out: &str| {
+        let (code, _, err) = cambium(&[
+            "crowns",
+            input,
+            "--tops",
+            &p("chm.csv"),
+            "-o",
+            out,
+            "-q",
+            "--normalized",
+        ]);
+        assert_eq!(code, 0, "{input}: {err}");
+        std::fs::read_to_string(out).unwrap()
+    };
+    let (from_chm, from_cloud) = (
+        crowns(&p("chm.tif"), &p("a.geojson")),
+        crowns(&p("norm.laz"), &p("b.geojson")),
+    );
+    assert!(from_chm.contains("crown_area_m2"));
+    assert_eq!(from_chm, from_cloud, "crowns on the CHM and from the cloud");
+    let (code, _, err) = cambium(&[
+        "crowns",
+        &p("chm.tif"),
+        "--tops",
+        &p("chm.csv"),
+        "-o",
+        &p("c.geojson"),
+        "--write-cloud",
+        &p("c.laz"),
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("raster"), "{err}");
+
+    std::fs::write(p("bad.tif"), b"II*\0garbage").unwrap();
+    let (code, _, err) = cambium(&["treetops", &p("bad.tif"), "-o", &p("bad.csv")]);
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.tif") && err.contains("GeoTIFF"), "{err}");
+    assert!(!d.path().join("bad.csv").exists());
+}

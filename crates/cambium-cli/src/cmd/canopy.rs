@@ -163,10 +163,12 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
 /// locate_trees(lmf(ws, hmin = 2)) on the points: a point is a top when no point within the
 /// window is higher. The detector reads LAS/LAZ as a stream (memory: the raster, and a raw
 /// cloud's ground points); other formats, and raw clouds without a ground class, are read
-/// whole.
+/// whole. A GeoTIFF input is a canopy height model (lidR's locate_trees(chm, ..)): the detector
+/// on its cells (its own cell size; heights are the CHM's cells, no apex estimate), or lmf on
+/// its cells with --ws/--ws-fn.
 #[derive(clap::Args, Debug)]
 pub struct TreetopsArgs {
-    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF).
     pub input: PathBuf,
     #[arg(short, long)]
     pub output: PathBuf,
@@ -245,13 +247,19 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         }
     }
     cambium::io::check_writable(&a.output)?;
-    let streamed = match lmf {
-        None => stream_grid(&a.input, a.res, a.cloud.normalized, true, ctx)?,
-        Some(_) => None,
+    let chm = if cambium::io::geotiff::is_tiff(&a.input) {
+        Some(cambium::io::geotiff::read(&a.input)?)
+    } else {
+        None
     };
-    let (tops, tin) = match streamed {
-        Some((grid, tin)) => (canopy::detect_treetops_in(&grid, &detector(&a)).0, tin),
-        None => {
+    let streamed = match (lmf, &chm) {
+        (None, None) => stream_grid(&a.input, a.res, a.cloud.normalized, true, ctx)?,
+        _ => None,
+    };
+    let (tops, tin) = match (streamed, chm) {
+        (_, Some(chm)) => (tops_on_chm(&chm, lmf, &a), None),
+        (Some((grid, tin)), None) => (canopy::detect_treetops_in(&grid, &detector(&a)).0, tin),
+        (None, None) => {
             let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
             let (h, tin) = heights(&a.input, &mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
             (find_tops(&cloud, &h, tin.is_some(), lmf, &a)?, tin)
@@ -282,6 +290,21 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         a.output.display()
     ));
     Ok(())
+}
+
+/// Treetops on a canopy height model's cells: lmf with a window given, else the detector at
+/// the raster's own cell size.
+fn tops_on_chm(chm: &cambium::raster::Raster, lmf: Option<Window>, a: &TreetopsArgs) -> Vec<Top> {
+    match lmf {
+        Some(w) => canopy::local_maxima(chm, &w, a.hmin.unwrap_or(2.0)),
+        None => {
+            let p = Treetops {
+                res: chm.res,
+                ..detector(a)
+            };
+            canopy::detect_treetops_on_chm(chm, &p).0
+        }
+    }
 }
 
 fn find_tops(
@@ -396,10 +419,11 @@ fn stream_grid(
 /// crown_area_m2, crown_diameter_m. Methods: watershed (marker-controlled, cells below 2 m or
 /// 30 % of the top left out) or dalponte (Dalponte & Coomes 2016 with lidR's defaults).
 /// --write-cloud writes the points with a tree_id attribute (0 outside every crown); without
-/// it, LAS/LAZ is read as a stream (memory: the CHM).
+/// it, LAS/LAZ is read as a stream (memory: the CHM). A GeoTIFF input is the canopy height model
+/// itself (lidR's dalponte2016(chm, ttops)), its own cell size used.
 #[derive(clap::Args, Debug)]
 pub struct CrownsArgs {
-    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF).
     pub input: PathBuf,
     /// Treetops (CSV with x,y[,height_m][,tree_id]), e.g. from `cambium treetops`.
     #[arg(long)]
@@ -445,14 +469,26 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(w) = &a.write_cloud {
         cambium::io::check_writable(w)?;
     }
-    // Without a labelled cloud to write, the CHM is all that is needed: streamed from LAS/LAZ.
-    let streamed = match &a.write_cloud {
-        None => stream_grid(&a.input, a.res, a.cloud.normalized, false, ctx)?,
-        Some(_) => None,
+    let given = if cambium::io::geotiff::is_tiff(&a.input) {
+        if a.write_cloud.is_some() {
+            bail!(
+                "{}: --write-cloud labels the points of a cloud; this input is a raster",
+                a.input.display()
+            );
+        }
+        Some(cambium::io::geotiff::read(&a.input)?)
+    } else {
+        None
     };
-    let (chm, whole) = match streamed {
-        Some((grid, _)) => (grid.key, None),
-        None => {
+    // Without a labelled cloud to write, the CHM is all that is needed: streamed from LAS/LAZ.
+    let streamed = match (&a.write_cloud, &given) {
+        (None, None) => stream_grid(&a.input, a.res, a.cloud.normalized, false, ctx)?,
+        _ => None,
+    };
+    let (chm, whole) = match (streamed, given) {
+        (_, Some(chm)) => (chm, None),
+        (Some((grid, _)), None) => (grid.key, None),
+        (None, None) => {
             let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
             let (h, _) = heights(&a.input, &mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
             let pts = CanopyPoints::of_cloud(&cloud, &h);

@@ -25,6 +25,6 @@ pub use crowns::{segment_crowns, Crown, CrownMethod, Crowns};
 pub use highest::HighestPoints;
 pub use smooth::{smooth, Smooth};
 pub use treetops::{
-    detect_treetops, detect_treetops_in, local_maxima, local_maxima_points, tops_as_rows, Top, Treetops,
-    Window,
+    detect_treetops, detect_treetops_in, detect_treetops_on_chm, local_maxima, local_maxima_points,
+    tops_as_rows, Top, Treetops, Window,
 };

@@ -171,6 +171,24 @@ mod tests {
     }
 
     #[test]
+    fn the_detector_on_a_chm_finds_each_cone_at_its_apex() {
+        // Two cones 6 m apart on 0.5 m cells, a flat 2 m understorey the detector's hmin drops.
+        let chm = Raster::from_fn(0.0, 0.0, 19.9, 11.9, 0.5, |x, y| {
+            let a = 24.0 - 3.0 * (x - 6.75).hypot(y - 6.25);
+            let b = 18.0 - 3.0 * (x - 12.75).hypot(y - 6.25);
+            a.max(b).max(2.0)
+        });
+        let (tops, _) = detect_treetops_on_chm(&chm, &Treetops::default());
+        assert_eq!(tops.len(), 2, "{tops:?}");
+        let mut tops = tops;
+        tops.sort_by(|a, b| b.h.total_cmp(&a.h));
+        for (t, (x, h)) in tops.iter().zip([(6.75, 24.0), (12.75, 18.0)]) {
+            assert!((t.x - x).abs() < 0.3 && (t.y - 6.25).abs() < 0.3, "{t:?}");
+            assert!((t.h - h).abs() < 0.01, "{t:?}");
+        }
+    }
+
+    #[test]
     fn the_closing_disc_is_in_metres() {
         assert_eq!(closing_cells(2.5, 0.5), 5);
         assert_eq!(closing_cells(2.5, 1.0), 3);
@@ -343,29 +361,7 @@ pub fn detect_treetops(
 /// is the surface (heights above ground, or elevations for maxima on the surface model); tops
 /// are selected by height above ground.
 pub fn detect_treetops_in(grid: &super::highest::HighestPoints, p: &Treetops) -> (Vec<Top>, Raster) {
-    use super::smooth::{smooth, Smooth};
-    let mut surface = fill_holes(&grid.key, 2);
-    let closing = closing_cells(p.closing_m, grid.key.res);
-    if closing > 1 {
-        surface = smooth(&surface, &Smooth::Closing { size: closing });
-    }
-    if p.sigma > 0.0 {
-        surface = smooth(&surface, &Smooth::Gaussian { sigma: p.sigma });
-    }
-    let height = fill_holes(&grid.heights(), 2);
-    let candidates = local_maxima_with(&surface, &height, &p.window, p.hmin);
-    let prom = prominences(&surface);
-    let mut tops: Vec<Top> = Vec::new();
-    for t in candidates {
-        let Some((c, row)) = surface.cell_of(t.x, t.y) else {
-            continue;
-        };
-        let pr = prom[row * surface.nx + c];
-        if pr < p.prominence.0.max(p.prominence.1 * t.h) as f32 {
-            continue;
-        }
-        tops.push(t);
-    }
+    let (mut tops, surface) = filtered_maxima(&grid.key, &grid.heights(), p);
     // Each top at its highest point: the highest of the cells' highest returns within a cell
     // and a half of the filtered maximum.
     let reach = 1.5 * grid.key.res;
@@ -402,6 +398,60 @@ fn closing_cells(d: f64, res: f64) -> usize {
         return 1;
     }
     (((d / res - 1.0) / 2.0).round().max(0.0) as usize) * 2 + 1
+}
+
+/// The default detector on a canopy height model (a raster read from a GeoTIFF, as lidR's
+/// `locate_trees(chm, ..)`), with the filtered surface it used: the same filters, window and
+/// selection as on the points, each top then at the CHM's highest cell within a cell and a
+/// half of the filtered maximum, and its height that cell's. No apex estimate: a raster does
+/// not tell how densely the crown was sampled. `p.res` is the raster's own.
+pub fn detect_treetops_on_chm(chm: &Raster, p: &Treetops) -> (Vec<Top>, Raster) {
+    let (mut tops, surface) = filtered_maxima(chm, chm, p);
+    for t in &mut tops {
+        let Some((c, r)) = chm.cell_of(t.x, t.y) else {
+            continue;
+        };
+        let best = chm
+            .cells_around(c, r, 1)
+            .filter(|&(_, _, dc, dr)| ((dc * dc + dr * dr) as f64).sqrt() <= 1.5)
+            .filter_map(|(cc, rr, _, _)| chm.get(cc, rr).map(|v| (v, cc, rr)))
+            .max_by(|a, b| a.0.total_cmp(&b.0).then((b.2, b.1).cmp(&(a.2, a.1))));
+        if let Some((v, cc, rr)) = best {
+            let (x, y) = chm.center(cc, rr);
+            *t = Top { x, y, h: v as f64 };
+        }
+    }
+    (tops, surface)
+}
+
+/// The detector's maxima: `key` (the surface, heights or elevations) with holes filled, closed
+/// and smoothed, its local maxima selected by `height` (above ground, same grid) and by
+/// prominence; with the filtered surface.
+fn filtered_maxima(key: &Raster, height: &Raster, p: &Treetops) -> (Vec<Top>, Raster) {
+    use super::smooth::{smooth, Smooth};
+    let mut surface = fill_holes(key, 2);
+    let closing = closing_cells(p.closing_m, key.res);
+    if closing > 1 {
+        surface = smooth(&surface, &Smooth::Closing { size: closing });
+    }
+    if p.sigma > 0.0 {
+        surface = smooth(&surface, &Smooth::Gaussian { sigma: p.sigma });
+    }
+    let height = fill_holes(height, 2);
+    let candidates = local_maxima_with(&surface, &height, &p.window, p.hmin);
+    let prom = prominences(&surface);
+    let mut tops: Vec<Top> = Vec::new();
+    for t in candidates {
+        let Some((c, row)) = surface.cell_of(t.x, t.y) else {
+            continue;
+        };
+        let pr = prom[row * surface.nx + c];
+        if pr < p.prominence.0.max(p.prominence.1 * t.h) as f32 {
+            continue;
+        }
+        tops.push(t);
+    }
+    (tops, surface)
 }
 
 /// Empty cells take the mean of their filled neighbours, `passes` times (density gaps inside
