@@ -585,3 +585,114 @@ fn treetops_and_crowns_on_a_canopy_height_model() {
     assert!(err.contains("bad.tif") && err.contains("GeoTIFF"), "{err}");
     assert!(!d.path().join("bad.csv").exists());
 }
+
+#[test]
+fn a_dtm_raster_gives_the_ground_as_the_cloud_own_does() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    simulate_als(d.path(), 6);
+    let ok = |args: &[&str]| {
+        let (code, _, err) = cambium(args);
+        assert_eq!(code, 0, "{args:?}: {err}");
+        err
+    };
+    ok(&[
+        "dtm",
+        &p("als.laz"),
+        "--use-classes",
+        "--res",
+        "0.5",
+        "-o",
+        &p("dtm.tif"),
+        "-q",
+    ]);
+    ok(&["treetops", &p("als.laz"), "-o", &p("tin.csv"), "-q"]);
+    ok(&[
+        "treetops",
+        &p("als.laz"),
+        "--dtm",
+        &p("dtm.tif"),
+        "-o",
+        &p("dtm.csv"),
+        "-q",
+    ]);
+    // The same tops over the cloud's TIN and over the DTM sampled from it, within centimetres.
+    let (h, tin) = read_csv(Path::new(&p("tin.csv")));
+    let (_, dtm) = read_csv(Path::new(&p("dtm.csv")));
+    assert!(
+        tin.len() > 10 && tin.len() == dtm.len(),
+        "{} vs {} tops",
+        tin.len(),
+        dtm.len()
+    );
+    let (ch, ce) = (col(&h, "height_m"), col(&h, "elevation_m"));
+    for (a, b) in tin.iter().zip(&dtm) {
+        let f = |r: &Vec<String>, c: usize| r[c].parse::<f64>().unwrap();
+        assert!((f(a, ch) - f(b, ch)).abs() < 0.15, "{a:?} vs {b:?}");
+        assert!(!b[ce].is_empty(), "the terrain under each top: {b:?}");
+    }
+    // normalize --dtm: heights above the raster, which the CHM of the result shows.
+    ok(&[
+        "normalize",
+        &p("als.laz"),
+        "--dtm",
+        &p("dtm.tif"),
+        "-o",
+        &p("norm.laz"),
+        "-q",
+    ]);
+    ok(&[
+        "treetops",
+        &p("norm.laz"),
+        "--normalized",
+        "-o",
+        &p("norm.csv"),
+        "-q",
+    ]);
+    let (_, norm) = read_csv(Path::new(&p("norm.csv")));
+    assert_eq!(norm.len(), dtm.len());
+    ok(&[
+        "chm",
+        &p("als.laz"),
+        "--dtm",
+        &p("dtm.tif"),
+        "-o",
+        &p("chm.tif"),
+        "-q",
+    ]);
+
+    // A DTM of another place is refused by name, before anything is written.
+    let far = d.path().join("far");
+    let (code, _, err) = cambium(&[
+        "simulate",
+        "--sensor",
+        "als",
+        "--plot-size",
+        "20",
+        "--origin",
+        "5000,5000,300",
+        "-q",
+        "-o",
+        far.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    ok(&["dtm", &p("far.laz"), "--use-classes", "-o", &p("far.tif"), "-q"]);
+    for cmd in ["normalize", "treetops", "chm"] {
+        let out = p(&format!("{cmd}_far.out"));
+        let (code, _, err) = cambium(&[cmd, &p("als.laz"), "--dtm", &p("far.tif"), "-o", &out, "-q"]);
+        assert_eq!(code, 1, "{cmd}: {err}");
+        assert!(err.contains("far.tif") && err.contains("none of"), "{cmd}: {err}");
+        assert!(!Path::new(&out).exists(), "{cmd}");
+    }
+    // --dtm with --normalized makes no sense.
+    let (code, _, err) = cambium(&[
+        "chm",
+        &p("als.laz"),
+        "--dtm",
+        &p("dtm.tif"),
+        "--normalized",
+        "-o",
+        &p("x.tif"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+}

@@ -5,22 +5,31 @@ use super::ground::TerrainArgs;
 use super::{Ctx, InputArgs};
 use anyhow::{bail, Context};
 use cambium::canopy::{self, CanopyPoints, ChmMethod, CrownMethod, Smooth, Top, Treetops, Window};
-use cambium::terrain::Tin;
+use cambium::terrain::{TerrainModel, Tin};
 use std::path::{Path, PathBuf};
 
+/// A terrain model of the cloud's own ground or of a DTM raster.
+type Terrain = Box<dyn TerrainModel>;
+
 /// Heights above ground of a cloud and its terrain model: z itself (and no terrain) when
-/// normalised, else from the ground class when the cloud has one, else CSF ground, and a TIN.
+/// normalised, else from --dtm, else from the ground class when the cloud has one, else CSF
+/// ground, and a TIN.
 fn heights(
     input: &std::path::Path,
     cloud: &mut cambium::PointCloud,
-    normalized: bool,
-    terrain: &TerrainArgs,
-) -> anyhow::Result<(Vec<f64>, Option<Tin>)> {
-    if normalized {
+    how: &CloudIn,
+) -> anyhow::Result<(Vec<f64>, Option<Terrain>)> {
+    if how.normalized {
         return Ok((cloud.z.clone(), None));
     }
-    let tin = super::ground::terrain_of(input, cloud, terrain, true)?;
-    Ok((cambium::terrain::normalize(cloud, &tin), Some(tin)))
+    let terrain: Terrain = match &how.dtm {
+        Some(path) => Box::new(super::ground::read_dtm(path, input, cloud)?),
+        None => Box::new(super::ground::terrain_of(input, cloud, &how.terrain, true)?),
+    };
+    Ok((
+        cambium::terrain::normalize(cloud, terrain.as_ref()),
+        Some(terrain),
+    ))
 }
 
 /// How a canopy command reads its cloud and finds its ground.
@@ -29,6 +38,10 @@ pub struct CloudIn {
     /// z is already height above ground.
     #[arg(long)]
     pub normalized: bool,
+    /// Heights above a DTM GeoTIFF (same CRS and vertical datum as the cloud) rather than above
+    /// the cloud's own ground; points beyond it take its nearest edge's value.
+    #[arg(long, conflicts_with = "normalized")]
+    pub dtm: Option<PathBuf>,
     #[command(flatten)]
     pub terrain: TerrainArgs,
     #[command(flatten)]
@@ -86,7 +99,7 @@ pub struct ChmArgs {
     #[arg(long, value_delimiter = ',')]
     pub smooth: Vec<String>,
     /// A surface model of elevations (z), not heights above ground.
-    #[arg(long, conflicts_with = "normalized")]
+    #[arg(long, conflicts_with_all = ["normalized", "dtm"])]
     pub dsm: bool,
     #[command(flatten)]
     pub cloud: CloudIn,
@@ -129,7 +142,7 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     cambium::io::check_writable(&a.output)?;
     if matches!(method, ChmMethod::P2r { subcircle } if subcircle == 0.0) {
-        if let Some((grid, _)) = stream_grid(&a.input, a.res, a.cloud.normalized || a.dsm, false, ctx)? {
+        if let Some((grid, _)) = stream_grid(&a.input, a.res, &a.cloud, a.dsm, false, ctx)? {
             let mut r = grid.key;
             let crs = r.crs.clone();
             for f in &filters {
@@ -142,7 +155,7 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
     let h = if a.dsm {
         cloud.z.clone()
     } else {
-        heights(&a.input, &mut cloud, a.cloud.normalized, &a.cloud.terrain)?.0
+        heights(&a.input, &mut cloud, &a.cloud)?.0
     };
     let pts = CanopyPoints::of_cloud(&cloud, &h);
     let mut r =
@@ -253,7 +266,7 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         None
     };
     let streamed = match (lmf, &chm) {
-        (None, None) => stream_grid(&a.input, a.res, a.cloud.normalized, true, ctx)?,
+        (None, None) => stream_grid(&a.input, a.res, &a.cloud, false, true, ctx)?,
         _ => None,
     };
     let (tops, tin) = match (streamed, chm) {
@@ -261,7 +274,7 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         (Some((grid, tin)), None) => (canopy::detect_treetops_in(&grid, &detector(&a)).0, tin),
         (None, None) => {
             let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-            let (h, tin) = heights(&a.input, &mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
+            let (h, tin) = heights(&a.input, &mut cloud, &a.cloud)?;
             (find_tops(&cloud, &h, tin.is_some(), lmf, &a)?, tin)
         }
     };
@@ -271,7 +284,7 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         .map(|(k, t)| {
             let at = tin
                 .as_ref()
-                .map(|tin| cambium::terrain::terrain_at(tin, t.x, t.y, 2.0));
+                .map(|tin| cambium::terrain::terrain_at(tin.as_ref(), t.x, t.y, 2.0));
             TopRow {
                 tree_id: k + 1,
                 x: t.x,
@@ -346,18 +359,20 @@ fn detector(a: &TreetopsArgs) -> Treetops {
 }
 
 /// Each cell's highest point of a LAS/LAZ file read as a stream, so that memory follows the
-/// raster, not the cloud: heights are z when `normalized`, else z less a TIN of the file's
-/// ground class (read in a first pass; the terrain is returned); `key_by_elevation` (for
-/// the treetop detector on a raw cloud) keeps each cell's highest point by z. `None` when the
-/// file must be read whole instead: not LAS/LAZ, a raw cloud without a ground class (CSF
-/// needs every point), no points, or a header whose bounds do not hold the points.
+/// raster, not the cloud: heights are z when `how` says normalised or for `elevations` (a
+/// surface model), else z less the --dtm raster, else less a TIN of the file's ground class
+/// (read in a first pass); the terrain is returned. `key_by_elevation` (for the treetop
+/// detector on a raw cloud) keeps each cell's highest point by z. `None` when the file must be
+/// read whole instead: not LAS/LAZ, a raw cloud without a ground class or DTM (CSF needs every
+/// point), no points, or a header whose bounds do not hold the points.
 fn stream_grid(
     path: &Path,
     res: f64,
-    normalized: bool,
+    how: &CloudIn,
+    elevations: bool,
     key_by_elevation: bool,
     ctx: &Ctx,
-) -> anyhow::Result<Option<(canopy::HighestPoints, Option<Tin>)>> {
+) -> anyhow::Result<Option<(canopy::HighestPoints, Option<Terrain>)>> {
     use cambium::io::Format;
     if !matches!(cambium::io::detect(path)?, Format::Las | Format::Laz) {
         return Ok(None);
@@ -371,8 +386,24 @@ fn stream_grid(
             .with_context(|| format!("{}: the terrain model", path.display()))?;
         Ok(Some(tin))
     };
-    let grid = if normalized {
+    let grid = if how.normalized || elevations {
         canopy::highest::highest_points_of_las(path, res, None, false, &ctx.progress()).map(|g| (g, None))
+    } else if let Some(dtm_path) = &how.dtm {
+        // The header's extent and CRS check the DTM before the points stream.
+        let header = cambium::io::las::LasChunks::open(path)?.header().clone();
+        let bb = header.bounds;
+        let extent = [bb.min[0], bb.min[1], bb.max[0], bb.max[1]];
+        let dtm = super::ground::dtm_for(dtm_path, path, header.crs.as_ref(), extent)?;
+        let d = dtm.extent();
+        if extent[0] < d[0] || extent[1] < d[1] || extent[2] > d[2] || extent[3] > d[3] {
+            tracing::warn!(
+                "{} reaches beyond the DTM {}: points there take its nearest edge's ground",
+                path.display(),
+                dtm_path.display()
+            );
+        }
+        canopy::highest::highest_points_of_las(path, res, Some(&dtm), key_by_elevation, &ctx.progress())
+            .map(|g| (g, Some(Box::new(dtm) as Terrain)))
     } else if key_by_elevation {
         // Cells keyed by elevation do not need the terrain while the file streams: one pass.
         match canopy::highest::highest_points_and_ground_of_las(path, res, &ctx.progress()) {
@@ -381,7 +412,7 @@ fn stream_grid(
                     return Ok(None);
                 };
                 g.subtract_terrain(&tin);
-                Ok((g, Some(tin)))
+                Ok((g, Some(Box::new(tin) as Terrain)))
             }
             Err(e) => Err(e),
         }
@@ -391,7 +422,7 @@ fn stream_grid(
             return Ok(None);
         };
         canopy::highest::highest_points_of_las(path, res, Some(&tin), false, &ctx.progress())
-            .map(|g| (g, Some(tin)))
+            .map(|g| (g, Some(Box::new(tin) as Terrain)))
     };
     match grid {
         Ok((g, tin)) if g.outside == 0 && g.filled() > 0 => Ok(Some((g, tin))),
@@ -482,7 +513,7 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
     };
     // Without a labelled cloud to write, the CHM is all that is needed: streamed from LAS/LAZ.
     let streamed = match (&a.write_cloud, &given) {
-        (None, None) => stream_grid(&a.input, a.res, a.cloud.normalized, false, ctx)?,
+        (None, None) => stream_grid(&a.input, a.res, &a.cloud, false, false, ctx)?,
         _ => None,
     };
     let (chm, whole) = match (streamed, given) {
@@ -490,7 +521,7 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         (Some((grid, _)), None) => (grid.key, None),
         (None, None) => {
             let mut cloud = read(&a.input, &a.cloud.io, ctx)?;
-            let (h, _) = heights(&a.input, &mut cloud, a.cloud.normalized, &a.cloud.terrain)?;
+            let (h, _) = heights(&a.input, &mut cloud, &a.cloud)?;
             let pts = CanopyPoints::of_cloud(&cloud, &h);
             match canopy::rasterize_canopy(&pts, a.res, &ChmMethod::p2r()) {
                 Ok(r) => (r, Some((cloud, h))),

@@ -186,7 +186,8 @@ pub fn run_dtm(a: DtmArgs, ctx: &Ctx) -> anyhow::Result<()> {
 }
 
 /// Replace z by the height above ground (from the TIN of ground points at each point's own
-/// position); the ground class is set, and the original elevation is kept as `z_m` extra bytes.
+/// position, or from --dtm, a terrain model raster interpolated bilinearly); the ground class
+/// is set when the TIN is built, and the original elevation is kept as `z_m` extra bytes.
 #[derive(clap::Args, Debug)]
 pub struct NormalizeArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
@@ -196,6 +197,10 @@ pub struct NormalizeArgs {
     pub output: PathBuf,
     #[arg(long)]
     pub use_classes: bool,
+    /// A DTM GeoTIFF (same CRS and vertical datum as the cloud) instead of the cloud's own
+    /// ground: points beyond it take its nearest edge's value (counted in a warning).
+    #[arg(long, conflicts_with = "use_classes")]
+    pub dtm: Option<PathBuf>,
     #[command(flatten)]
     pub terrain: TerrainArgs,
     #[command(flatten)]
@@ -206,15 +211,90 @@ pub fn run_normalize(a: NormalizeArgs, ctx: &Ctx) -> anyhow::Result<()> {
     cambium::io::check_writable(&a.output)?;
     let bar = ctx.progress();
     let mut cloud = cambium::io::read(&a.input, &a.io.read_options()?, &bar)?;
-    let tin = terrain_of(&a.input, &mut cloud, &a.terrain, a.use_classes)?;
-    let h = terrain::normalize(&cloud, &tin);
+    let (h, how) = match &a.dtm {
+        Some(path) => {
+            let dtm = read_dtm(path, &a.input, &cloud)?;
+            (
+                terrain::normalize(&cloud, &dtm),
+                format!("the DTM {}", path.display()),
+            )
+        }
+        None => {
+            let tin = terrain_of(&a.input, &mut cloud, &a.terrain, a.use_classes)?;
+            let h = terrain::normalize(&cloud, &tin);
+            (h, format!("{} ground vertices in the TIN", tin.vertices()))
+        }
+    };
     let z = std::mem::replace(&mut cloud.z, h);
     cloud.set_extra(cambium::ExtraColumn::new("z_m", cambium::ScalarType::F64, z));
     cambium::io::write(&cloud, &a.output, &Default::default(), &bar)?;
-    ctx.say(format!(
-        "normalised {} points ({} ground vertices in the TIN)",
-        cloud.len(),
-        tin.vertices()
-    ));
+    ctx.say(format!("normalised {} points ({how})", cloud.len()));
     Ok(())
+}
+
+/// A DTM GeoTIFF to take a cloud's ground from: refused when its CRS is not the cloud's (both
+/// known) or it lies wholly apart from the cloud; a warning counts the points beyond it.
+pub fn read_dtm(
+    path: &std::path::Path,
+    input: &std::path::Path,
+    cloud: &cambium::PointCloud,
+) -> anyhow::Result<terrain::RasterDtm> {
+    let b = cloud.bounds();
+    let dtm = dtm_for(
+        path,
+        input,
+        cloud.crs.as_ref(),
+        [b.min[0], b.min[1], b.max[0], b.max[1]],
+    )?;
+    let beyond = (0..cloud.len())
+        .filter(|&i| !dtm.covers(cloud.x[i], cloud.y[i]))
+        .count();
+    if beyond > 0 {
+        tracing::warn!(
+            "{} of {} points of {} lie beyond the DTM {}: their ground is its nearest edge's",
+            beyond,
+            cloud.len(),
+            input.display(),
+            path.display()
+        );
+    }
+    Ok(dtm)
+}
+
+/// A DTM GeoTIFF for data of CRS `crs` over `extent` ([xmin, ymin, xmax, ymax]), checked as in
+/// [`read_dtm`].
+pub fn dtm_for(
+    path: &std::path::Path,
+    input: &std::path::Path,
+    crs: Option<&cambium::Crs>,
+    extent: [f64; 4],
+) -> anyhow::Result<terrain::RasterDtm> {
+    let r = cambium::io::geotiff::read(path)?;
+    if let (Some(a), Some(b)) = (r.crs.as_ref().and_then(|c| c.epsg), crs.and_then(|c| c.epsg)) {
+        if a != b {
+            anyhow::bail!(
+                "{}: the DTM is in EPSG:{a} but {} is in EPSG:{b}; reproject one of them (e.g. gdalwarp -t_srs EPSG:{b})",
+                path.display(),
+                input.display()
+            );
+        }
+    }
+    let dtm = terrain::RasterDtm::new(r).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let d = dtm.extent();
+    if extent[0] > d[2] || extent[2] < d[0] || extent[1] > d[3] || extent[3] < d[1] {
+        anyhow::bail!(
+            "{}: the DTM covers x {:.1}..{:.1}, y {:.1}..{:.1}, none of {} (x {:.1}..{:.1}, y {:.1}..{:.1}): another tile, or another CRS?",
+            path.display(),
+            d[0],
+            d[2],
+            d[1],
+            d[3],
+            input.display(),
+            extent[0],
+            extent[2],
+            extent[1],
+            extent[3]
+        );
+    }
+    Ok(dtm)
 }

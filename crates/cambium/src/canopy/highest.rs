@@ -113,7 +113,7 @@ impl HighestPoints {
 
     /// For a grid keyed by elevation whose heights were not known when it was gathered: each
     /// cell's height above ground becomes its point's elevation less `terrain` there.
-    pub fn subtract_terrain(&mut self, terrain: &crate::terrain::Tin) {
+    pub fn subtract_terrain(&mut self, terrain: &(impl crate::terrain::TerrainModel + ?Sized)) {
         let cells: Vec<usize> = (0..self.h.len())
             .filter(|&k| self.key.data[k] != self.key.nodata)
             .collect();
@@ -221,7 +221,7 @@ pub enum StreamError {
 pub fn highest_points_of_las(
     path: &std::path::Path,
     res: f64,
-    terrain: Option<&crate::terrain::Tin>,
+    terrain: Option<&dyn crate::terrain::TerrainModel>,
     key_by_elevation: bool,
     progress: &dyn crate::io::Progress,
 ) -> Result<HighestPoints, StreamError> {

@@ -2,7 +2,7 @@
 //! on a 3 × 3 stencil (Horn 1981, "Hill shading and the reflectance map", Proc. IEEE 69 — the
 //! slope and aspect of GDAL's `gdaldem` and of most GIS).
 
-use super::Tin;
+use super::TerrainModel;
 
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct TerrainAt {
@@ -16,8 +16,8 @@ pub struct TerrainAt {
 
 /// Attributes at (x, y) with the stencil's cells `spacing` apart (m; a tree-scale 2 m by
 /// default in the commands).
-pub fn terrain_at(tin: &Tin, x: f64, y: f64, spacing: f64) -> TerrainAt {
-    let z = |i: i32, j: i32| tin.height(x + i as f64 * spacing, y + j as f64 * spacing);
+pub fn terrain_at(terrain: &(impl TerrainModel + ?Sized), x: f64, y: f64, spacing: f64) -> TerrainAt {
+    let z = |i: i32, j: i32| terrain.height(x + i as f64 * spacing, y + j as f64 * spacing);
     // Horn's weights: rows of the stencil north (j = 1) to south, columns west to east.
     let dzdx =
         ((z(1, 1) + 2.0 * z(1, 0) + z(1, -1)) - (z(-1, 1) + 2.0 * z(-1, 0) + z(-1, -1))) / (8.0 * spacing);
@@ -40,6 +40,7 @@ pub fn terrain_at(tin: &Tin, x: f64, y: f64, spacing: f64) -> TerrainAt {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::terrain::Tin;
 
     #[test]
     fn a_plane_facing_east_and_one_facing_south() {

@@ -303,8 +303,8 @@ fn thin_median(pts: &[[f64; 3]], cell: f64) -> Vec<[f64; 3]> {
 }
 
 /// Heights above ground of every point.
-pub fn normalize(cloud: &PointCloud, tin: &Tin) -> Vec<f64> {
-    let mut h = tin.heights(&cloud.x, &cloud.y);
+pub fn normalize(cloud: &PointCloud, terrain: &(impl super::TerrainModel + ?Sized)) -> Vec<f64> {
+    let mut h = terrain.heights(&cloud.x, &cloud.y);
     for (h, z) in h.iter_mut().zip(&cloud.z) {
         *h = z - *h;
     }

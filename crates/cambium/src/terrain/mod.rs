@@ -2,17 +2,45 @@
 //!
 //! `classify_ground(&cloud, &Ground::Csf(Csf::default()))` (or `Ground::Smrf(Smrf::default())`)
 //! sets class 2 on ground points (and 1 on the rest); `Tin::from_ground(&cloud)` triangulates them; `normalize(&cloud, &tin)` gives
-//! heights above ground; `dtm(&tin, res)` rasterises the terrain.
+//! heights above ground; `dtm(&tin, res)` rasterises the terrain. A DTM raster from elsewhere
+//! serves as well: `normalize(&cloud, &RasterDtm::new(raster)?)`.
 
 pub mod attributes;
 pub mod csf;
 pub mod dtm;
+pub mod raster_dtm;
 pub mod smrf;
 
 pub use attributes::{terrain_at, TerrainAt};
 pub use csf::{Collision, Csf};
 pub use dtm::{dtm_raster, normalize, Tin};
+pub use raster_dtm::{RasterDtm, RasterDtmError};
 pub use smrf::Smrf;
+
+/// A terrain model: the ground's elevation anywhere (beyond the data, the model's own
+/// extrapolation). The TIN of a cloud's ground points, or a DTM raster.
+pub trait TerrainModel: Sync {
+    fn height(&self, x: f64, y: f64) -> f64;
+
+    /// Elevations at many positions, in parallel.
+    fn heights(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        use rayon::prelude::*;
+        x.par_iter()
+            .zip(y.par_iter())
+            .map(|(&x, &y)| self.height(x, y))
+            .collect()
+    }
+}
+
+impl TerrainModel for Tin {
+    fn height(&self, x: f64, y: f64) -> f64 {
+        Tin::height(self, x, y)
+    }
+
+    fn heights(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        Tin::heights(self, x, y)
+    }
+}
 
 use crate::cloud::{class, PointCloud};
 
