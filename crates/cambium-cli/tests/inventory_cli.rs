@@ -151,6 +151,21 @@ fn simulate_inventory_eval_round() {
         "-q",
     ]);
     assert_eq!(code, 0, "{err}");
+    // Over that DTM instead of its own ground: the same stems.
+    let (code, out4, err) = cambium(&[
+        "inventory",
+        s(&laz),
+        "--dtm",
+        s(&dtm),
+        "-o",
+        s(&d.path().join("over_dtm.csv")),
+        "--json",
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j4: serde_json::Value = serde_json::from_str(&out4).unwrap();
+    let n4 = j4["trees"].as_i64().unwrap();
+    assert!((n - n4).abs() <= 1, "{n} trees over the cloud's ground, {n4} over its DTM");
 }
 
 #[test]

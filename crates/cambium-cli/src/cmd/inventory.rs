@@ -55,6 +55,11 @@ pub struct Args {
     /// slice): skip the terrain. A slice thinner than 1 m is measured from the slices it holds.
     #[arg(long)]
     pub normalized: bool,
+    /// Heights above a DTM GeoTIFF (same CRS and vertical datum as the cloud; e.g. a national
+    /// terrain model) instead of the cloud's own ground: no ground filter runs, and points
+    /// within 0.5 m of the DTM are ground. Points beyond it take its nearest edge's value.
+    #[arg(long, conflicts_with = "normalized")]
+    pub dtm: Option<PathBuf>,
     /// With GPS times: a stem's points split into the scanner's passes where their times jump by
     /// more than this (s), and each pass's drift is removed before the slices are measured.
     /// 0 fits one circle through all passes.
@@ -200,8 +205,12 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
         }
         p.intensity_weights = true;
     }
-    let res =
-        stems::inventory(&cloud, &p, &bar).map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
+    let dtm = match &a.dtm {
+        Some(path) => Some(super::ground::read_dtm(path, &a.input, &cloud)?),
+        None => None,
+    };
+    let res = stems::inventory_over(&cloud, dtm.as_ref().map(|d| d as _), &p, &bar)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
     let mut trees = res.trees.clone();
     if let Some(why) = res.why_no_trees(&p) {
         ctx.say(why);

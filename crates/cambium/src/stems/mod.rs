@@ -634,6 +634,18 @@ pub fn inventory(
     p: &Inventory,
     progress: &dyn Progress,
 ) -> Result<InventoryResult, StemError> {
+    inventory_over(cloud, None, p, progress)
+}
+
+/// As [`inventory`], over a terrain model given (e.g. a DTM raster, [`terrain::RasterDtm`])
+/// rather than the cloud's own ground: no ground filter runs, and the ground is the points
+/// within the ground filter's class threshold (0.5 m) of the model. `None`: the cloud's own.
+pub fn inventory_over(
+    cloud: &PointCloud,
+    given: Option<&dyn terrain::TerrainModel>,
+    p: &Inventory,
+    progress: &dyn Progress,
+) -> Result<InventoryResult, StemError> {
     if cloud.is_empty() {
         return Err(StemError::Empty);
     }
@@ -648,17 +660,22 @@ pub fn inventory(
     progress.start(5, "inventory");
     let clock = std::time::Instant::now();
     let lap = |what: &str| tracing::info!(seconds = clock.elapsed().as_secs_f64(), "inventory: {what}");
-    let (ground, hag, tin) = if p.normalized {
+    let own: Tin;
+    let (ground, hag, tin): (Vec<bool>, Vec<f64>, Option<&dyn terrain::TerrainModel>) = if p.normalized {
         (vec![false; cloud.len()], cloud.z.clone(), None)
+    } else if let Some(t) = given {
+        let hag = terrain::normalize(cloud, t);
+        let ground = hag.iter().map(|h| h.abs() <= p.ground.class_threshold).collect();
+        (ground, hag, Some(t))
     } else {
         let ground = terrain::csf::csf_ground(cloud, &p.ground)?;
         lap("ground");
         let mut gpts: Vec<[f64; 3]> = Vec::with_capacity(ground.iter().filter(|g| **g).count());
         gpts.extend((0..cloud.len()).filter(|&i| ground[i]).map(|i| cloud.point(i)));
-        let tin = terrain_of(cloud, &gpts)?;
+        own = terrain_of(cloud, &gpts)?;
         lap("TIN");
-        let hag = terrain::normalize(cloud, &tin);
-        (ground, hag, Some(tin))
+        let hag = terrain::normalize(cloud, &own);
+        (ground, hag, Some(&own))
     };
     lap("terrain and heights above ground");
     progress.inc(1);
