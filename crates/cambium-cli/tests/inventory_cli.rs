@@ -165,7 +165,10 @@ fn simulate_inventory_eval_round() {
     assert_eq!(code, 0, "{err}");
     let j4: serde_json::Value = serde_json::from_str(&out4).unwrap();
     let n4 = j4["trees"].as_i64().unwrap();
-    assert!((n - n4).abs() <= 1, "{n} trees over the cloud's ground, {n4} over its DTM");
+    assert!(
+        (n - n4).abs() <= 1,
+        "{n} trees over the cloud's ground, {n4} over its DTM"
+    );
 }
 
 #[test]
