@@ -606,6 +606,16 @@ fn a_dtm_raster_gives_the_ground_as_the_cloud_own_does() {
         &p("dtm.tif"),
         "-q",
     ]);
+    // info describes the raster: cells, cell size, values (a DTM has no holes).
+    let (code, out, err) = cambium(&["info", &p("dtm.tif"), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let cells = j["columns"].as_u64().unwrap() * j["rows"].as_u64().unwrap();
+    assert!(
+        cells > 1000 && j["cells_with_a_value"].as_u64() == Some(cells),
+        "{out}"
+    );
+    assert_eq!(j["cell_size"].as_f64(), Some(0.5), "{out}");
     ok(&["treetops", &p("als.laz"), "-o", &p("tin.csv"), "-q"]);
     ok(&[
         "treetops",

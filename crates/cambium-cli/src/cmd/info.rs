@@ -1,4 +1,4 @@
-//! `cambium info`: what a point file holds.
+//! `cambium info`: what a point file (or a GeoTIFF raster) holds.
 
 use super::{Ctx, InputArgs};
 use std::path::PathBuf;
@@ -7,10 +7,11 @@ use std::path::PathBuf;
 /// classification counts, point density (like lasinfo / pdal info).
 ///
 /// For LAS/LAZ the header gives most fields; classification counts and the covered-area density
-/// take one streaming pass over the points (skip it with --header-only).
+/// take one streaming pass over the points (skip it with --header-only). A GeoTIFF (a DTM or CHM)
+/// is described as a raster: cells, cell size, extent, CRS, and its values' range.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// LAS, LAZ, PLY or text point file.
+    /// LAS, LAZ, PLY or text point file, or a GeoTIFF raster.
     pub file: PathBuf,
     /// Print one JSON object (snake_case keys) on stdout.
     #[arg(long)]
@@ -23,6 +24,9 @@ pub struct Args {
 }
 
 pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
+    if cambium::io::geotiff::is_tiff(&a.file) {
+        return raster_info(&a);
+    }
     let bar = ctx.progress();
     let info = cambium::info::info(&a.file, a.header_only, &a.input.read_options()?, &bar)?;
     for w in &info.warnings {
@@ -106,5 +110,70 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     }
     print!("{s}");
     let _ = ctx;
+    Ok(())
+}
+
+fn raster_info(a: &Args) -> anyhow::Result<()> {
+    let r = cambium::io::geotiff::read(&a.file)?;
+    let values: Vec<f32> = (0..r.ny)
+        .flat_map(|row| (0..r.nx).map(move |col| (col, row)))
+        .filter_map(|(c, w)| r.get(c, w))
+        .collect();
+    let (lo, hi) = values
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let mean = values.iter().map(|&v| v as f64).sum::<f64>() / values.len().max(1) as f64;
+    let extent = [r.x0, r.y0 - r.ny as f64 * r.res, r.x0 + r.nx as f64 * r.res, r.y0];
+    let crs = r.crs.as_ref().and_then(|c| c.epsg).map(|e| format!("EPSG:{e}"));
+    let some = |v: f32| (!values.is_empty()).then_some(v as f64);
+    if a.json {
+        let j = serde_json::json!({
+            "path": a.file.display().to_string(),
+            "format": "GeoTIFF",
+            "file_size_bytes": std::fs::metadata(&a.file)?.len(),
+            "columns": r.nx,
+            "rows": r.ny,
+            "cell_size": r.res,
+            "extent": extent,
+            "crs": crs,
+            "nodata": r.nodata,
+            "cells_with_a_value": values.len(),
+            "min": some(lo),
+            "max": some(hi),
+            "mean": (!values.is_empty()).then_some(mean),
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+        return Ok(());
+    }
+    let mut s = String::new();
+    let mut line = |k: &str, v: String| s.push_str(&format!("{k:<22}{v}\n"));
+    line("file", a.file.display().to_string());
+    line("format", "GeoTIFF raster (one band)".into());
+    line("size", format!("{} bytes", std::fs::metadata(&a.file)?.len()));
+    line("cells", format!("{} × {} of {} m", r.nx, r.ny, r.res));
+    line(
+        "extent",
+        format!(
+            "x {:.3} to {:.3}, y {:.3} to {:.3}",
+            extent[0], extent[2], extent[1], extent[3]
+        ),
+    );
+    line("crs", crs.unwrap_or_else(|| "none".into()));
+    line(
+        "values",
+        if values.is_empty() {
+            format!("none (every cell is nodata {})", r.nodata)
+        } else {
+            format!(
+                "{} cells, {lo:.3} to {hi:.3}, mean {mean:.3} (nodata {}: {} cells)",
+                values.len(),
+                r.nodata,
+                r.nx * r.ny - values.len()
+            )
+        },
+    );
+    print!("{s}");
     Ok(())
 }
