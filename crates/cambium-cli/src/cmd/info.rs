@@ -4,7 +4,8 @@ use super::{Ctx, InputArgs};
 use std::path::PathBuf;
 
 /// Describe a point file: format, version, point format, count, bounds, scales/offsets, CRS,
-/// classification counts, point density (like lasinfo / pdal info).
+/// classification counts, point density (like lasinfo / pdal info); or a GeoTIFF raster (like
+/// gdalinfo).
 ///
 /// For LAS/LAZ the header gives most fields; classification counts and the covered-area density
 /// take one streaming pass over the points (skip it with --header-only). A GeoTIFF (a DTM or CHM)
