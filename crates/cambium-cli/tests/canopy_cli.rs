@@ -641,6 +641,38 @@ fn a_dtm_raster_gives_the_ground_as_the_cloud_own_does() {
         assert!((f(a, ch) - f(b, ch)).abs() < 0.15, "{a:?} vs {b:?}");
         assert!(!b[ce].is_empty(), "the terrain under each top: {b:?}");
     }
+    // The same DTM as an ESRI ASCII grid gives the same tops; as a point cloud it is refused.
+    let r = cambium::io::read_raster(Path::new(&p("dtm.tif"))).unwrap();
+    let mut asc = format!(
+        "ncols {}\nnrows {}\nxllcorner {}\nyllcorner {}\ncellsize {}\nNODATA_value {}\n",
+        r.nx,
+        r.ny,
+        r.x0,
+        r.y0 - r.ny as f64 * r.res,
+        r.res,
+        r.nodata
+    );
+    for row in r.data.chunks(r.nx) {
+        let v: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+        asc.push_str(&v.join(" "));
+        asc.push('\n');
+    }
+    std::fs::write(p("dtm.asc"), asc).unwrap();
+    ok(&[
+        "treetops",
+        &p("als.laz"),
+        "--dtm",
+        &p("dtm.asc"),
+        "-o",
+        &p("asc.csv"),
+        "-q",
+    ]);
+    assert_eq!(read_csv(Path::new(&p("asc.csv"))).1, dtm);
+    let (code, _, err) = cambium(&["normalize", &p("dtm.asc"), "-o", &p("x.laz")]);
+    assert!(
+        code == 1 && err.contains("a raster (ESRI ASCII grid), not a point cloud"),
+        "{err}"
+    );
     // normalize --dtm: heights above the raster, which the CHM of the result shows.
     ok(&[
         "normalize",

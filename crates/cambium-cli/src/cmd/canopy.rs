@@ -38,7 +38,7 @@ pub struct CloudIn {
     /// z is already height above ground.
     #[arg(long)]
     pub normalized: bool,
-    /// Heights above a DTM GeoTIFF (same CRS and vertical datum as the cloud) rather than above
+    /// Heights above a DTM raster, GeoTIFF or ESRI ASCII grid (same CRS and vertical datum as the cloud) rather than above
     /// the cloud's own ground; points beyond it take its nearest edge's value.
     #[arg(long, conflicts_with = "normalized")]
     pub dtm: Option<PathBuf>,
@@ -176,12 +176,12 @@ pub fn run_chm(a: ChmArgs, ctx: &Ctx) -> anyhow::Result<()> {
 /// locate_trees(lmf(ws, hmin = 2)) on the points: a point is a top when no point within the
 /// window is higher. The detector reads LAS/LAZ as a stream (memory: the raster, and a raw
 /// cloud's ground points); other formats, and raw clouds without a ground class, are read
-/// whole. A GeoTIFF input is a canopy height model (lidR's locate_trees(chm, ..)): the detector
+/// whole. A raster input (GeoTIFF, ESRI ASCII grid) is a canopy height model (lidR's locate_trees(chm, ..)): the detector
 /// on its cells (its own cell size; heights are the CHM's cells, no apex estimate), or lmf on
 /// its cells with --ws/--ws-fn.
 #[derive(clap::Args, Debug)]
 pub struct TreetopsArgs {
-    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF).
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF, ESRI ASCII grid).
     pub input: PathBuf,
     #[arg(short, long)]
     pub output: PathBuf,
@@ -260,8 +260,8 @@ pub fn run_treetops(a: TreetopsArgs, ctx: &Ctx) -> anyhow::Result<()> {
         }
     }
     cambium::io::check_writable(&a.output)?;
-    let chm = if cambium::io::geotiff::is_tiff(&a.input) {
-        Some(cambium::io::geotiff::read(&a.input)?)
+    let chm = if cambium::io::is_raster(&a.input) {
+        Some(cambium::io::read_raster(&a.input)?)
     } else {
         None
     };
@@ -450,11 +450,11 @@ fn stream_grid(
 /// crown_area_m2, crown_diameter_m. Methods: watershed (marker-controlled, cells below 2 m or
 /// 30 % of the top left out) or dalponte (Dalponte & Coomes 2016 with lidR's defaults).
 /// --write-cloud writes the points with a tree_id attribute (0 outside every crown); without
-/// it, LAS/LAZ is read as a stream (memory: the CHM). A GeoTIFF input is the canopy height model
+/// it, LAS/LAZ is read as a stream (memory: the CHM). A raster input (GeoTIFF, ESRI ASCII grid) is the canopy height model
 /// itself (lidR's dalponte2016(chm, ttops)), its own cell size used.
 #[derive(clap::Args, Debug)]
 pub struct CrownsArgs {
-    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF).
+    /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT), or a canopy height model (GeoTIFF, ESRI ASCII grid).
     pub input: PathBuf,
     /// Treetops (CSV with x,y[,height_m][,tree_id]), e.g. from `cambium treetops`.
     #[arg(long)]
@@ -500,14 +500,14 @@ pub fn run_crowns(a: CrownsArgs, ctx: &Ctx) -> anyhow::Result<()> {
     if let Some(w) = &a.write_cloud {
         cambium::io::check_writable(w)?;
     }
-    let given = if cambium::io::geotiff::is_tiff(&a.input) {
+    let given = if cambium::io::is_raster(&a.input) {
         if a.write_cloud.is_some() {
             bail!(
                 "{}: --write-cloud labels the points of a cloud; this input is a raster",
                 a.input.display()
             );
         }
-        Some(cambium::io::geotiff::read(&a.input)?)
+        Some(cambium::io::read_raster(&a.input)?)
     } else {
         None
     };

@@ -197,7 +197,7 @@ pub struct NormalizeArgs {
     pub output: PathBuf,
     #[arg(long)]
     pub use_classes: bool,
-    /// A DTM GeoTIFF (same CRS and vertical datum as the cloud) instead of the cloud's own
+    /// A DTM raster, GeoTIFF or ESRI ASCII grid (same CRS and vertical datum as the cloud) instead of the cloud's own
     /// ground: points beyond it take its nearest edge's value (counted in a warning).
     #[arg(long, conflicts_with = "use_classes")]
     pub dtm: Option<PathBuf>,
@@ -232,7 +232,7 @@ pub fn run_normalize(a: NormalizeArgs, ctx: &Ctx) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A DTM GeoTIFF to take a cloud's ground from: refused when its CRS is not the cloud's (both
+/// A DTM raster to take a cloud's ground from: refused when its CRS is not the cloud's (both
 /// known) or it lies wholly apart from the cloud; a warning counts the points beyond it.
 pub fn read_dtm(
     path: &std::path::Path,
@@ -261,7 +261,7 @@ pub fn read_dtm(
     Ok(dtm)
 }
 
-/// A DTM GeoTIFF for data of CRS `crs` over `extent` ([xmin, ymin, xmax, ymax]), checked as in
+/// A DTM raster for data of CRS `crs` over `extent` ([xmin, ymin, xmax, ymax]), checked as in
 /// [`read_dtm`].
 pub fn dtm_for(
     path: &std::path::Path,
@@ -269,7 +269,7 @@ pub fn dtm_for(
     crs: Option<&cambium::Crs>,
     extent: [f64; 4],
 ) -> anyhow::Result<terrain::RasterDtm> {
-    let r = cambium::io::geotiff::read(path)?;
+    let r = cambium::io::read_raster(path)?;
     if let (Some(a), Some(b)) = (r.crs.as_ref().and_then(|c| c.epsg), crs.and_then(|c| c.epsg)) {
         if a != b {
             anyhow::bail!(

@@ -4,15 +4,15 @@ use super::{Ctx, InputArgs};
 use std::path::PathBuf;
 
 /// Describe a point file: format, version, point format, count, bounds, scales/offsets, CRS,
-/// classification counts, point density (like lasinfo / pdal info); or a GeoTIFF raster (like
-/// gdalinfo).
+/// classification counts, point density (like lasinfo / pdal info); or a raster, GeoTIFF or
+/// ESRI ASCII grid (like gdalinfo).
 ///
 /// For LAS/LAZ the header gives most fields; classification counts and the covered-area density
-/// take one streaming pass over the points (skip it with --header-only). A GeoTIFF (a DTM or CHM)
-/// is described as a raster: cells, cell size, extent, CRS, and its values' range.
+/// take one streaming pass over the points (skip it with --header-only). A GeoTIFF or ESRI ASCII
+/// grid (a DTM or CHM) is described as a raster: cells, cell size, extent, CRS, and its values' range.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// LAS, LAZ, PLY or text point file, or a GeoTIFF raster.
+    /// LAS, LAZ, PLY or text point file, or a raster (GeoTIFF, ESRI ASCII grid).
     pub file: PathBuf,
     /// Print one JSON object (snake_case keys) on stdout.
     #[arg(long)]
@@ -25,7 +25,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
-    if cambium::io::geotiff::is_tiff(&a.file) {
+    if cambium::io::is_raster(&a.file) {
         return raster_info(&a);
     }
     let bar = ctx.progress();
@@ -115,7 +115,12 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
 }
 
 fn raster_info(a: &Args) -> anyhow::Result<()> {
-    let r = cambium::io::geotiff::read(&a.file)?;
+    let r = cambium::io::read_raster(&a.file)?;
+    let format = if cambium::io::geotiff::is_tiff(&a.file) {
+        "GeoTIFF"
+    } else {
+        "ESRI ASCII grid"
+    };
     let values: Vec<f32> = (0..r.ny)
         .flat_map(|row| (0..r.nx).map(move |col| (col, row)))
         .filter_map(|(c, w)| r.get(c, w))
@@ -132,7 +137,7 @@ fn raster_info(a: &Args) -> anyhow::Result<()> {
     if a.json {
         let j = serde_json::json!({
             "path": a.file.display().to_string(),
-            "format": "GeoTIFF",
+            "format": format,
             "file_size_bytes": std::fs::metadata(&a.file)?.len(),
             "columns": r.nx,
             "rows": r.ny,
@@ -151,7 +156,7 @@ fn raster_info(a: &Args) -> anyhow::Result<()> {
     let mut s = String::new();
     let mut line = |k: &str, v: String| s.push_str(&format!("{k:<22}{v}\n"));
     line("file", a.file.display().to_string());
-    line("format", "GeoTIFF raster (one band)".into());
+    line("format", format!("{format} raster (one band)"));
     line("size", format!("{} bytes", std::fs::metadata(&a.file)?.len()));
     line("cells", format!("{} × {} of {} m", r.nx, r.ny, r.res));
     line(

@@ -55,7 +55,7 @@ pub struct Args {
     /// slice): skip the terrain. A slice thinner than 1 m is measured from the slices it holds.
     #[arg(long)]
     pub normalized: bool,
-    /// Heights above a DTM GeoTIFF (same CRS and vertical datum as the cloud; e.g. a national
+    /// Heights above a DTM raster, GeoTIFF or ESRI ASCII grid (same CRS and vertical datum as the cloud; e.g. a national
     /// terrain model) instead of the cloud's own ground: no ground filter runs, and points
     /// within 0.5 m of the DTM are ground. Points beyond it take its nearest edge's value.
     #[arg(long, conflicts_with = "normalized")]

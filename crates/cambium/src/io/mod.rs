@@ -5,6 +5,7 @@
 //! delimited text. A name that promises one format over bytes of another is an error. The output
 //! format comes from the extension. Every writer is atomic (see [`atomic`]).
 
+pub mod ascii_grid;
 pub mod atomic;
 pub mod e57;
 pub mod error;
@@ -19,6 +20,21 @@ pub mod xyz;
 
 pub use atomic::{check_writable, note_input, write_atomic, AtomicFile};
 pub use error::{Error, Result};
+
+/// Whether the file is a raster cambium reads: a GeoTIFF or an ESRI ASCII grid (by its first
+/// bytes, whatever its name).
+pub fn is_raster(path: &std::path::Path) -> bool {
+    geotiff::is_tiff(path) || ascii_grid::is_ascii_grid(path)
+}
+
+/// A raster file, GeoTIFF or ESRI ASCII grid (told by their first bytes).
+pub fn read_raster(path: &std::path::Path) -> Result<crate::raster::Raster> {
+    if ascii_grid::is_ascii_grid(path) {
+        ascii_grid::read(path)
+    } else {
+        geotiff::read(path)
+    }
+}
 
 use crate::cloud::PointCloud;
 use std::io::Read;
@@ -98,6 +114,16 @@ pub fn detect(path: &Path) -> Result<Format> {
         return Err(Error::Empty {
             path: path.to_path_buf(),
         });
+    }
+    let is_grid = head.len() >= 5 && head[..5].eq_ignore_ascii_case(b"ncols");
+    if is_grid || matches!(head.get(..4), Some(b"II*\0" | b"MM\0*" | b"II+\0" | b"MM\0+")) {
+        return Err(Error::format(
+            path,
+            format!(
+                "a raster ({}), not a point cloud: give it where a DTM or CHM is read (--dtm; treetops, crowns)",
+                if is_grid { "ESRI ASCII grid" } else { "TIFF" }
+            ),
+        ));
     }
     let by_name = Format::from_extension(path);
     let found = if head.starts_with(b"LASF") {
