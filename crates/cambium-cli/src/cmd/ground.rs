@@ -144,6 +144,11 @@ pub fn terrain_of(
 
 /// Write a digital terrain model (GeoTIFF, the input's CRS): the TIN of ground points sampled at
 /// each cell centre, inverse-distance weighting beyond the ground's hull (no holes).
+///
+/// For a dense terrestrial cloud meant for `inventory --dtm`, give --class-threshold 0.2, as
+/// the inventory's TLS preset does: the paper's 0.5 m takes stem bases and litter for ground
+/// (on a simulated TLS plot the ground under the stems stood 0.061 m high on average with 0.5,
+/// 0.022 m with 0.2).
 #[derive(clap::Args, Debug)]
 pub struct DtmArgs {
     /// Point cloud (LAS, LAZ, PLY, XYZ/CSV/TXT).
