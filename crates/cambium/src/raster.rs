@@ -123,6 +123,16 @@ impl Raster {
         )
     }
 
+    /// The grid's extent: [xmin, ymin, xmax, ymax] (cell edges, CRS units).
+    pub fn extent(&self) -> [f64; 4] {
+        [
+            self.x0,
+            self.y0 - self.ny as f64 * self.res,
+            self.x0 + self.nx as f64 * self.res,
+            self.y0,
+        ]
+    }
+
     /// Number of cells with a value.
     pub fn filled(&self) -> usize {
         self.data

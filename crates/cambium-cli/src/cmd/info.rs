@@ -131,7 +131,7 @@ fn raster_info(a: &Args) -> anyhow::Result<()> {
             (l.min(v), h.max(v))
         });
     let mean = values.iter().map(|&v| v as f64).sum::<f64>() / values.len().max(1) as f64;
-    let extent = [r.x0, r.y0 - r.ny as f64 * r.res, r.x0 + r.nx as f64 * r.res, r.y0];
+    let extent = r.extent();
     let crs = r.crs.as_ref().and_then(|c| c.epsg).map(|e| format!("EPSG:{e}"));
     let some = |v: f32| (!values.is_empty()).then_some(v as f64);
     if a.json {

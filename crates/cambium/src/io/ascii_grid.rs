@@ -11,12 +11,12 @@ use std::path::Path;
 
 /// Whether the file starts as an ASCII grid does (`ncols`, any case).
 pub fn is_ascii_grid(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = [0u8; 5];
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_exact(&mut head))
-        .is_ok()
-        && head.eq_ignore_ascii_case(b"ncols")
+    super::starts_with(path, 5, starts_as_grid)
+}
+
+/// Whether a file's first bytes are an ASCII grid's.
+pub fn starts_as_grid(head: &[u8]) -> bool {
+    head.get(..5).is_some_and(|h| h.eq_ignore_ascii_case(b"ncols"))
 }
 
 /// The grid as a [`Raster`]. A header key missing or unreadable, a size over

@@ -196,12 +196,12 @@ pub fn read(path: &Path) -> Result<Raster> {
 
 /// Whether the file starts as a TIFF does (little- or big-endian, classic or BigTIFF).
 pub fn is_tiff(path: &Path) -> bool {
-    use std::io::Read;
-    let mut head = [0u8; 4];
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_exact(&mut head))
-        .is_ok()
-        && matches!(&head, b"II*\0" | b"MM\0*" | b"II+\0" | b"MM\0+")
+    super::starts_with(path, 4, starts_as_tiff)
+}
+
+/// Whether a file's first bytes are a TIFF's.
+pub fn starts_as_tiff(head: &[u8]) -> bool {
+    matches!(head.get(..4), Some(b"II*\0" | b"MM\0*" | b"II+\0" | b"MM\0+"))
 }
 
 #[cfg(test)]

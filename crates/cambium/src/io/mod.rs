@@ -27,6 +27,16 @@ pub fn is_raster(path: &std::path::Path) -> bool {
     geotiff::is_tiff(path) || ascii_grid::is_ascii_grid(path)
 }
 
+/// Whether the file's first `n` bytes pass `test` (false when it cannot be read or is shorter).
+fn starts_with(path: &std::path::Path, n: usize, test: fn(&[u8]) -> bool) -> bool {
+    use std::io::Read;
+    let mut head = vec![0u8; n];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok()
+        && test(&head)
+}
+
 /// A raster file, GeoTIFF or ESRI ASCII grid (told by their first bytes).
 pub fn read_raster(path: &std::path::Path) -> Result<crate::raster::Raster> {
     if ascii_grid::is_ascii_grid(path) {
@@ -115,8 +125,8 @@ pub fn detect(path: &Path) -> Result<Format> {
             path: path.to_path_buf(),
         });
     }
-    let is_grid = head.len() >= 5 && head[..5].eq_ignore_ascii_case(b"ncols");
-    if is_grid || matches!(head.get(..4), Some(b"II*\0" | b"MM\0*" | b"II+\0" | b"MM\0+")) {
+    let is_grid = ascii_grid::starts_as_grid(head);
+    if is_grid || geotiff::starts_as_tiff(head) {
         return Err(Error::format(
             path,
             format!(

@@ -39,8 +39,7 @@ impl RasterDtm {
 
     /// The raster's extent: [xmin, ymin, xmax, ymax].
     pub fn extent(&self) -> [f64; 4] {
-        let g = &self.grid;
-        [g.x0, g.y0 - g.ny as f64 * g.res, g.x0 + g.nx as f64 * g.res, g.y0]
+        self.grid.extent()
     }
 }
 
