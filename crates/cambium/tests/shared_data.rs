@@ -224,6 +224,55 @@ fn round_trips_keep_points_and_attributes() {
 }
 
 #[test]
+fn a_read_of_some_fields_gives_what_the_whole_read_does() {
+    // spanner's clips are LAZ 1.4 of point formats 6 and 7, whose layers the decoder can skip;
+    // the other files decode whole records. The inventory's read and the canopy streams'
+    // must give the columns a whole read gives.
+    let Some(data) = shared() else { return };
+    use cambium::io::las::{Fields, LasChunks};
+    let mut layered = 0;
+    for p in files(&data, &["las", "laz"]) {
+        let whole = io::read_path(&p).unwrap();
+        let minimal = io::las::read_with(&p, true, &NoProgress).unwrap();
+        assert_eq!(
+            (&minimal.x, &minimal.y, &minimal.z),
+            (&whole.x, &whole.y, &whole.z),
+            "{}",
+            p.display()
+        );
+        assert_eq!(
+            (&minimal.intensity, &minimal.gps_time),
+            (&whole.intensity, &whole.gps_time)
+        );
+        let fields = Fields {
+            classification: true,
+            ..Fields::GEOMETRY
+        };
+        let mut chunks = LasChunks::open_fields(&p, fields).unwrap();
+        layered += chunks.skips_layers() as usize;
+        let mut at = 0;
+        while let Some(c) = chunks.next_chunk().unwrap() {
+            let range = at..at + c.len();
+            assert_eq!(c.z[..], whole.z[range.clone()], "{}", p.display());
+            assert_eq!(
+                c.classification.as_deref(),
+                whole.classification.as_ref().map(|v| &v[range.clone()])
+            );
+            assert_eq!(
+                c.return_number.as_deref(),
+                whole.return_number.as_ref().map(|v| &v[range])
+            );
+            at += c.len();
+        }
+        assert_eq!(at, whole.len());
+    }
+    assert!(
+        layered >= 4,
+        "spanner's four LAZ 1.4 clips are read by layers ({layered})"
+    );
+}
+
+#[test]
 fn default_circle_fit_is_sane_on_lidr_dbh_slice() {
     // lidR's dbh.laz: a partial stem arc with branch points. Algebraic fits blow up on it (here
     // 0.69–0.87 m); lidR's RANSAC fit gives 0.289 m.

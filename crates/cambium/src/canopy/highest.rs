@@ -202,6 +202,14 @@ impl HighestPoints {
     }
 }
 
+use crate::io::las::Fields;
+
+/// What the streams that gather the ground read: the geometry and the classes.
+const WITH_CLASSES: Fields = Fields {
+    classification: true,
+    ..Fields::GEOMETRY
+};
+
 /// Why a streamed grid could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum StreamError {
@@ -225,7 +233,7 @@ pub fn highest_points_of_las(
     key_by_elevation: bool,
     progress: &dyn crate::io::Progress,
 ) -> Result<HighestPoints, StreamError> {
-    let mut chunks = crate::io::las::LasChunks::open(path)?;
+    let mut chunks = crate::io::las::LasChunks::open_fields(path, Fields::GEOMETRY)?;
     let mut g = grid_of_header(chunks.header(), res)?;
     each_chunk(&mut chunks, "reading", progress, |c| {
         let ground = terrain.map(|t| t.heights(&c.x, &c.y));
@@ -248,7 +256,7 @@ pub fn highest_points_and_ground_of_las(
     res: f64,
     progress: &dyn crate::io::Progress,
 ) -> Result<(HighestPoints, Vec<[f64; 3]>), StreamError> {
-    let mut chunks = crate::io::las::LasChunks::open(path)?;
+    let mut chunks = crate::io::las::LasChunks::open_fields(path, WITH_CLASSES)?;
     let mut g = grid_of_header(chunks.header(), res)?;
     let mut ground = Vec::new();
     each_chunk(&mut chunks, "reading", progress, |c| {
@@ -267,7 +275,7 @@ pub fn ground_points_of_las(
     path: &std::path::Path,
     progress: &dyn crate::io::Progress,
 ) -> Result<Vec<[f64; 3]>, crate::io::Error> {
-    let mut chunks = crate::io::las::LasChunks::open(path)?;
+    let mut chunks = crate::io::las::LasChunks::open_fields(path, WITH_CLASSES)?;
     let mut out = Vec::new();
     each_chunk(&mut chunks, "reading the ground", progress, |c| {
         push_ground(c, &mut out)
