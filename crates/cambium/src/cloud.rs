@@ -457,23 +457,6 @@ impl PointCloud {
         }
     }
 
-    /// Drops every attribute but x, y, z, intensity and GPS time (what the stem inventory
-    /// reads), with the extra columns, keeping the CRS and the LAS layout: a big cloud read for
-    /// its stems then holds 42 bytes a point (26 without times) instead of up to ~70.
-    pub fn keep_only_xyz_intensity_time(&mut self) {
-        self.return_number = None;
-        self.number_of_returns = None;
-        self.classification = None;
-        self.flags = None;
-        self.scan_angle = None;
-        self.user_data = None;
-        self.point_source_id = None;
-        self.rgb = None;
-        self.nir = None;
-        self.waveform = None;
-        self.extra.clear();
-    }
-
     /// Makes room for `additional` more points in every column the cloud has, so that a reader
     /// appending chunk by chunk allocates each column once (growth by doubling could leave a
     /// column with nearly twice the room it needs).

@@ -229,11 +229,20 @@ fn a_read_of_some_fields_gives_what_the_whole_read_does() {
     // the other files decode whole records. The inventory's read and the canopy streams'
     // must give the columns a whole read gives.
     let Some(data) = shared() else { return };
-    use cambium::io::las::{Fields, LasChunks};
+    use cambium::io::{las::LasChunks, Fields};
     let mut layered = 0;
     for p in files(&data, &["las", "laz"]) {
         let whole = io::read_path(&p).unwrap();
-        let minimal = io::las::read_with(&p, true, &NoProgress).unwrap();
+        let minimal = io::las::read_with(
+            &p,
+            Fields {
+                intensity: true,
+                gps_time: true,
+                ..Fields::XYZ
+            },
+            &NoProgress,
+        )
+        .unwrap();
         assert_eq!(
             (&minimal.x, &minimal.y, &minimal.z),
             (&whole.x, &whole.y, &whole.z),
@@ -246,7 +255,7 @@ fn a_read_of_some_fields_gives_what_the_whole_read_does() {
         );
         let fields = Fields {
             classification: true,
-            ..Fields::GEOMETRY
+            ..Fields::XYZ_RETURNS
         };
         let mut chunks = LasChunks::open_fields(&p, fields).unwrap();
         layered += chunks.skips_layers() as usize;

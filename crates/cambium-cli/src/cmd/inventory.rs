@@ -182,9 +182,18 @@ pub fn run(a: Args, ctx: &Ctx) -> anyhow::Result<()> {
     }
     let bar = ctx.progress();
     let t0 = std::time::Instant::now();
-    // Without --write-cloud, nothing is written back: only what the inventory reads is kept.
+    // Without --write-cloud, nothing is written back: only what the inventory reads is kept
+    // (GPS times for a moving scanner's passes and walk, intensity for --intensity-weights).
+    let fields = match a.write_cloud {
+        Some(_) => cambium::io::Fields::ALL,
+        None => cambium::io::Fields {
+            intensity: a.intensity_weights,
+            gps_time: true,
+            ..cambium::io::Fields::XYZ
+        },
+    };
     let opts = cambium::io::ReadOptions {
-        minimal: a.write_cloud.is_none(),
+        fields,
         ..a.io.read_options()?
     };
     let mut cloud = cambium::io::read(&a.input, &opts, &bar)?;

@@ -73,7 +73,7 @@ impl InputArgs {
                 columns: self.columns.clone(),
                 delimiter,
             },
-            minimal: false,
+            fields: cambium::io::Fields::ALL,
         })
     }
 }

@@ -202,12 +202,12 @@ impl HighestPoints {
     }
 }
 
-use crate::io::las::Fields;
+use crate::io::Fields;
 
 /// What the streams that gather the ground read: the geometry and the classes.
 const WITH_CLASSES: Fields = Fields {
     classification: true,
-    ..Fields::GEOMETRY
+    ..Fields::XYZ_RETURNS
 };
 
 /// Why a streamed grid could not be made.
@@ -233,7 +233,7 @@ pub fn highest_points_of_las(
     key_by_elevation: bool,
     progress: &dyn crate::io::Progress,
 ) -> Result<HighestPoints, StreamError> {
-    let mut chunks = crate::io::las::LasChunks::open_fields(path, Fields::GEOMETRY)?;
+    let mut chunks = crate::io::las::LasChunks::open_fields(path, Fields::XYZ_RETURNS)?;
     let mut g = grid_of_header(chunks.header(), res)?;
     each_chunk(&mut chunks, "reading", progress, |c| {
         let ground = terrain.map(|t| t.heights(&c.x, &c.y));

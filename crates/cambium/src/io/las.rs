@@ -8,7 +8,7 @@
 //! promises 10^12 points is refused at once.
 
 use super::error::{Error, Result};
-use super::Progress;
+use super::{Fields, Progress};
 use crate::cloud::{Bounds, Crs, ExtraColumn, LasLayout, PointCloud, RawVlr, ScalarType};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
@@ -17,86 +17,31 @@ use std::path::Path;
 /// Points decoded per chunk when streaming.
 pub const CHUNK_POINTS: u64 = 1 << 20;
 
-/// The attributes a LAS/LAZ reader decodes besides x, y, z and the return numbers, which it
-/// always does. A LAZ file of point format 6–10 compresses each attribute in a layer of its
-/// own, and the decoder skips the layers left out (LASzip's selective decompression: on an
-/// 11.6 M point format 6 file, decompression alone took 1.21 s for every layer, 0.87 s for
-/// x, y, z and the returns);
-/// other files decode whole records. Either way the columns left out are absent
-/// from what is read, so a reader's output does not depend on the file's compression.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Fields {
-    pub classification: bool,
-    pub intensity: bool,
-    pub gps_time: bool,
-    /// Everything else: flags, scan angle, user data, point source, colour, NIR, waveform
-    /// packets and extra bytes.
-    pub rest: bool,
-}
-
-impl Fields {
-    pub const ALL: Fields = Fields {
-        classification: true,
-        intensity: true,
-        gps_time: true,
-        rest: true,
-    };
-    /// x, y, z and the return numbers alone.
-    pub const GEOMETRY: Fields = Fields {
-        classification: false,
-        intensity: false,
-        gps_time: false,
-        rest: false,
-    };
-
-    /// The LAZ layers to decompress: x, y and the returns are one layer, always decoded.
-    fn laz_selection(self) -> laz::DecompressionSelection {
-        use laz::DecompressionSelection as S;
-        let mut bits = S::Z;
-        for (wanted, layer) in [
-            (self.classification, S::CLASSIFICATION),
-            (self.intensity, S::INTENSITY),
-            (self.gps_time, S::GPS_TIME),
-        ] {
-            if wanted {
-                bits |= layer;
-            }
-        }
-        if self.rest {
-            bits |= S::FLAGS
-                | S::SCAN_ANGLE
-                | S::USER_DATA
-                | S::POINT_SOURCE_ID
-                | S::RGB
-                | S::NIR
-                | S::WAVEPACKET
-                | S::ALL_EXTRA_BYTES;
-        }
-        S(bits)
-    }
-
-    /// Takes the columns left out away from a decoded chunk.
-    fn keep_in(self, c: &mut PointCloud) {
-        if !self.classification {
-            c.classification = None;
-        }
-        if !self.intensity {
-            c.intensity = None;
-        }
-        if !self.gps_time {
-            c.gps_time = None;
-        }
-        if !self.rest {
-            c.flags = None;
-            c.scan_angle = None;
-            c.user_data = None;
-            c.point_source_id = None;
-            c.rgb = None;
-            c.nir = None;
-            c.waveform = None;
-            c.extra.clear();
+/// The LAZ layers to decompress for `fields`: x, y and the returns are one layer, always
+/// decoded.
+fn laz_selection(fields: Fields) -> laz::DecompressionSelection {
+    use laz::DecompressionSelection as S;
+    let mut bits = S::Z;
+    for (wanted, layer) in [
+        (fields.classification, S::CLASSIFICATION),
+        (fields.intensity, S::INTENSITY),
+        (fields.gps_time, S::GPS_TIME),
+    ] {
+        if wanted {
+            bits |= layer;
         }
     }
+    if fields.rest {
+        bits |= S::FLAGS
+            | S::SCAN_ANGLE
+            | S::USER_DATA
+            | S::POINT_SOURCE_ID
+            | S::RGB
+            | S::NIR
+            | S::WAVEPACKET
+            | S::ALL_EXTRA_BYTES;
+    }
+    S(bits)
 }
 
 /// A LAZ chunk cannot compress a point record below this many bits on average; used only to
@@ -686,7 +631,7 @@ fn open_records(path: &Path, h: &las::Header, header: &LasHeader, fields: Fields
     };
     let layered = compressor == LAYERED_CHUNKED && fields != Fields::ALL;
     let selection = if layered {
-        fields.laz_selection()
+        laz_selection(fields)
     } else {
         laz::DecompressionSelection::all()
     };
@@ -752,31 +697,18 @@ fn spawn_reader(
 
 /// Reads the whole file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<PointCloud> {
-    read_with(path, false, progress)
+    read_with(path, Fields::ALL, progress)
 }
 
-/// Reads a LAS/LAZ file; with `minimal`, each chunk keeps only x, y, z, intensity and GPS
-/// time as it is decoded ([`PointCloud::keep_only_xyz_intensity_time`]), so the other
-/// attributes never fill memory.
-pub fn read_with(path: &Path, minimal: bool, progress: &dyn Progress) -> Result<PointCloud> {
-    let fields = if minimal {
-        Fields {
-            intensity: true,
-            gps_time: true,
-            ..Fields::GEOMETRY
-        }
-    } else {
-        Fields::ALL
-    };
+/// Reads a LAS/LAZ file for `fields` alone, chunk by chunk, so that the other attributes never
+/// fill memory (and a LAZ 1.4 file's layers of them are not even decompressed).
+pub fn read_with(path: &Path, fields: Fields, progress: &dyn Progress) -> Result<PointCloud> {
     let mut chunks = LasChunks::open_fields(path, fields)?;
     let total = chunks.header.point_count;
     progress.start(total, "reading");
     let mut cloud: Option<PointCloud> = None;
-    while let Some(mut c) = chunks.next_chunk()? {
+    while let Some(c) = chunks.next_chunk()? {
         progress.inc(c.len() as u64);
-        if minimal {
-            c.keep_only_xyz_intensity_time();
-        }
         match cloud.as_mut() {
             None => {
                 let mut first = c;
@@ -790,9 +722,7 @@ pub fn read_with(path: &Path, minimal: bool, progress: &dyn Progress) -> Result<
     progress.finish();
     let mut cloud = cloud.unwrap_or_else(|| {
         let mut c = empty_cloud(&chunks.header, &chunks.layout);
-        if minimal {
-            c.keep_only_xyz_intensity_time();
-        }
+        fields.keep_in(&mut c);
         c
     });
     // Set once read: chunks carry none, so that appending them renumbers nothing.
@@ -1432,14 +1362,14 @@ mod tests {
         assert_eq!(full.las.as_ref().unwrap().point_format, 7);
         let classes = Fields {
             classification: true,
-            ..Fields::GEOMETRY
+            ..Fields::XYZ_RETURNS
         };
         let minimal = Fields {
             intensity: true,
             gps_time: true,
-            ..Fields::GEOMETRY
+            ..Fields::XYZ_RETURNS
         };
-        for fields in [Fields::GEOMETRY, classes, minimal] {
+        for fields in [Fields::XYZ_RETURNS, classes, minimal] {
             for (path, layered) in [(&laz, true), (&las, false)] {
                 let (got, skipped) = read_fields(path, fields);
                 assert_eq!(skipped, layered, "{fields:?} {}", path.display());
@@ -1479,7 +1409,7 @@ mod tests {
         let bad = d.path().join("bad.laz");
         std::fs::write(&bad, &damaged).unwrap();
         for path in [&cut, &bad] {
-            let read = LasChunks::open_fields(path, Fields::GEOMETRY).and_then(|mut r| {
+            let read = LasChunks::open_fields(path, Fields::XYZ_RETURNS).and_then(|mut r| {
                 while r.next_chunk()?.is_some() {}
                 Ok(())
             });

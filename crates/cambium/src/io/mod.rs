@@ -202,13 +202,87 @@ pub(crate) fn warn_if_in_feet(crs: Option<&crate::cloud::Crs>, path: &Path) {
     }
 }
 
+/// The attributes a read keeps besides x, y, z: work that needs few reads fast and keeps
+/// little. A LAZ 1.4 file (point formats 6–10) compresses each attribute in a layer of its
+/// own, and its decoder skips the layers left out (LASzip's selective decompression: on an
+/// 11.6 M point format 6 file, decompression alone took 1.21 s for every layer, 0.87 s for
+/// x, y, z and the returns); other LAS/LAZ files decode whole records and drop the columns
+/// chunk by chunk, other formats once read. Either way the columns left out are absent, so
+/// what is read does not depend on the file's format or compression.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Fields {
+    /// Return number and number of returns.
+    pub returns: bool,
+    pub classification: bool,
+    pub intensity: bool,
+    pub gps_time: bool,
+    /// Everything else: flags, scan angle, user data, point source, colour, NIR, waveform
+    /// packets and extra bytes.
+    pub rest: bool,
+}
+
+impl Fields {
+    pub const ALL: Fields = Fields {
+        returns: true,
+        classification: true,
+        intensity: true,
+        gps_time: true,
+        rest: true,
+    };
+    /// x, y, z alone.
+    pub const XYZ: Fields = Fields {
+        returns: false,
+        classification: false,
+        intensity: false,
+        gps_time: false,
+        rest: false,
+    };
+    /// x, y, z and the return numbers.
+    pub const XYZ_RETURNS: Fields = Fields {
+        returns: true,
+        ..Fields::XYZ
+    };
+
+    /// Takes the columns left out away from a cloud.
+    pub fn keep_in(self, c: &mut PointCloud) {
+        if !self.returns {
+            c.return_number = None;
+            c.number_of_returns = None;
+        }
+        if !self.classification {
+            c.classification = None;
+        }
+        if !self.intensity {
+            c.intensity = None;
+        }
+        if !self.gps_time {
+            c.gps_time = None;
+        }
+        if !self.rest {
+            c.flags = None;
+            c.scan_angle = None;
+            c.user_data = None;
+            c.point_source_id = None;
+            c.rgb = None;
+            c.nir = None;
+            c.waveform = None;
+            c.extra.clear();
+        }
+    }
+}
+
+impl Default for Fields {
+    fn default() -> Self {
+        Fields::ALL
+    }
+}
+
 /// Options for reading any point file.
 #[derive(Clone, Debug, Default)]
 pub struct ReadOptions {
     pub text: xyz::TextOptions,
-    /// Keep only x, y, z, intensity and GPS time (LAS/LAZ: chunk by chunk as it is read; other
-    /// formats: once read), for work that needs no more and no round trip.
-    pub minimal: bool,
+    /// The attributes to keep (all by default).
+    pub fields: Fields,
 }
 
 /// Reads a point cloud, whatever its format.
@@ -217,14 +291,14 @@ pub fn read(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Result<
     let format = detect(path)?;
     atomic::note_input(path);
     let mut cloud = match format {
-        Format::Las | Format::Laz => las::read_with(path, opts.minimal, progress)?,
+        Format::Las | Format::Laz => las::read_with(path, opts.fields, progress)?,
         Format::Ply => ply::read(path, progress)?,
         Format::Text => xyz::read(path, &opts.text, progress)?,
         Format::E57 => e57::read(path, progress)?,
         Format::Pcd => pcd::read(path, progress)?,
     };
-    if opts.minimal && !matches!(format, Format::Las | Format::Laz) {
-        cloud.keep_only_xyz_intensity_time();
+    if !matches!(format, Format::Las | Format::Laz) {
+        opts.fields.keep_in(&mut cloud);
     }
     debug_assert!(cloud.check_lengths().is_ok());
     tracing::debug!(path = %path.display(), points = cloud.len(), "read");
@@ -335,7 +409,11 @@ mod tests {
             let p = d.path().join(name);
             write(&c, &p, &WriteOptions::default(), &NoProgress).unwrap();
             let opts = ReadOptions {
-                minimal: true,
+                fields: Fields {
+                    intensity: true,
+                    gps_time: true,
+                    ..Fields::XYZ
+                },
                 ..Default::default()
             };
             let m = read(&p, &opts, &NoProgress).unwrap();
