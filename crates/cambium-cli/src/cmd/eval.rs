@@ -8,7 +8,8 @@ use std::path::PathBuf;
 /// Score a tree table against a reference: one-to-one matching (Hungarian, within --max-dist),
 /// precision, recall, F1, DBH RMSE and bias (cm and %), median absolute error, R², relative
 /// errors (as the 2D-scanner UAV study reports them) and height RMSE. The reference needs only
-/// x,y,dbh_m (height_m optional); extra columns are ignored.
+/// x,y,dbh_m (height_m optional; dbh_cm or dbh_mm are converted, easting/northing taken for
+/// x/y); extra columns are ignored.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[arg(long)]

@@ -1,6 +1,7 @@
 //! Tree tables and stem maps as CSV: columns found by name (case-insensitive), in any order;
-//! extra columns are ignored. At least `x` and `y`; `dbh_m` (or `dbh` in metres) and `height_m`
-//! are optional. An empty cell is a missing value.
+//! extra columns are ignored. At least `x` and `y` (or `x_m`, `easting`; `y_m`, `northing`);
+//! `dbh_m` (or `dbh` in metres, or a field inventory's `dbh_cm` or `dbh_mm`, converted) and
+//! `height_m` are optional. An empty cell is a missing value.
 
 use super::error::{Error, Result};
 use std::path::Path;
@@ -45,11 +46,19 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
             .position(|h| names.iter().any(|n| h.trim_matches('"').eq_ignore_ascii_case(n)))
     };
     let cols: Vec<String> = headers.iter().map(|s| s.to_string()).collect();
-    let ix = find(&["x"])
+    let ix = find(&["x", "x_m", "easting"])
         .ok_or_else(|| Error::format(path, format!("no 'x' column (columns: {})", cols.join(","))))?;
-    let iy = find(&["y"])
+    let iy = find(&["y", "y_m", "northing"])
         .ok_or_else(|| Error::format(path, format!("no 'y' column (columns: {})", cols.join(","))))?;
-    let idbh = find(&["dbh_m", "dbh"]);
+    // Diameters in metres, or in the centimetres or millimetres field crews record.
+    let (idbh, dbh_scale) = [
+        (&["dbh_m", "dbh"][..], 1.0),
+        (&["dbh_cm"][..], 0.01),
+        (&["dbh_mm"][..], 0.001),
+    ]
+    .into_iter()
+    .find_map(|(names, scale)| find(names).map(|i| (Some(i), scale)))
+    .unwrap_or((None, 1.0));
     let ih = find(&["height_m", "height", "h_m"]);
     let iid = find(&["tree_id", "id", "object_id"]);
     let mut out = Vec::new();
@@ -75,11 +84,32 @@ pub fn read_trees(path: &Path) -> Result<Vec<TreeRow>> {
             id: iid.and_then(|i| rec.get(i)).map(|s| s.to_string()),
             x,
             y,
-            dbh_m: idbh.map(|i| num(i, "dbh_m")).transpose()?.flatten(),
+            dbh_m: idbh
+                .map(|i| num(i, &cols[i]))
+                .transpose()?
+                .flatten()
+                .map(|d| d * dbh_scale),
             height_m: ih.map(|i| num(i, "height_m")).transpose()?.flatten(),
         });
     }
     let name = |i: Option<usize>| i.map_or("", |i| &cols[i]).to_string();
+    if let Some(i) = idbh.filter(|_| dbh_scale != 1.0) {
+        // Metres under a centimetre or millimetre column's name would read as twigs.
+        let mut d: Vec<f64> = out.iter().filter_map(|t| t.dbh_m).filter(|d| *d > 0.0).collect();
+        d.sort_by(f64::total_cmp);
+        if let Some(m) = d.get(d.len().saturating_sub(1) / 2).filter(|m| **m < 0.02) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "column '{}' has a median of {}, a diameter of {:.1} mm in the unit its name \
+                     gives: these look like metres (name the column dbh_m)",
+                    cols[i],
+                    m / dbh_scale,
+                    m * 1000.0
+                ),
+            ));
+        }
+    }
     // Row k of the table is on line k + 2, under the header.
     let lines = |f: fn(&TreeRow) -> Option<f64>| {
         out.iter()
@@ -232,5 +262,21 @@ mod tests {
         std::fs::write(&p, "x,y,dbh_m\n1,2,0.3\n3,4,-9999\n").unwrap();
         let e = read_trees(&p).unwrap_err().to_string();
         assert!(e.contains("line 3") && e.contains("negative"), "{e}");
+        // A field inventory's centimetres or millimetres, said so by the column's name, and
+        // eastings and northings: taken, in metres.
+        std::fs::write(
+            &p,
+            "Easting,Northing,DBH_cm\n500001.5,5200002.5,31.5\n500003,5200004,\n",
+        )
+        .unwrap();
+        let t = read_trees(&p).unwrap();
+        assert_eq!((t[0].x, t[0].y), (500001.5, 5200002.5));
+        assert!((t[0].dbh_m.unwrap() - 0.315).abs() < 1e-12 && t[1].dbh_m.is_none());
+        std::fs::write(&p, "x_m,y_m,dbh_mm\n1,2,315\n").unwrap();
+        assert!((read_trees(&p).unwrap()[0].dbh_m.unwrap() - 0.315).abs() < 1e-12);
+        // Metres under a centimetre column's name: refused, naming it.
+        std::fs::write(&p, "x,y,dbh_cm\n1,2,0.3\n3,4,0.25\n").unwrap();
+        let e = read_trees(&p).unwrap_err().to_string();
+        assert!(e.contains("'dbh_cm'") && e.contains("look like metres"), "{e}");
     }
 }
