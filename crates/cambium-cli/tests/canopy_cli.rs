@@ -790,3 +790,44 @@ fn a_dtm_raster_gives_the_ground_as_the_cloud_own_does() {
     ]);
     assert_eq!(code, 2, "{err}");
 }
+
+/// A normalised cloud that keeps its ground class (as lidR's examples and `cambium normalize`
+/// write them) is read as normalised without being told: normalising it again would subtract
+/// its ground's noise. Streamed (LAZ) and whole (PLY) alike; a raw cloud is still normalised.
+#[test]
+fn a_normalised_cloud_is_not_normalised_twice() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    simulate_als(d.path(), 5);
+    let (code, _, err) = cambium(&["normalize", &p("als.laz"), "-o", &p("norm.laz"), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = cambium(&["convert", &p("norm.laz"), &p("norm.ply"), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    for input in ["norm.laz", "norm.ply"] {
+        for cmd in ["chm", "treetops"] {
+            let out = |tag: &str| {
+                p(&format!(
+                    "{input}_{cmd}_{tag}.{}",
+                    if cmd == "chm" { "tif" } else { "csv" }
+                ))
+            };
+            let (code, _, err) = cambium(&[cmd, &p(input), "-o", &out("told"), "--normalized", "-q"]);
+            assert_eq!(code, 0, "{err}");
+            assert!(!err.contains("already normalised"), "{err}");
+            let (code, _, err) = cambium(&[cmd, &p(input), "-o", &out("found"), "-q"]);
+            assert_eq!(code, 0, "{err}");
+            assert!(
+                err.contains("norm.") && err.contains("taken as already normalised"),
+                "{err}"
+            );
+            assert_eq!(
+                std::fs::read(out("told")).unwrap(),
+                std::fs::read(out("found")).unwrap(),
+                "{cmd} {input}"
+            );
+        }
+    }
+    let (code, _, err) = cambium(&["chm", &p("als.laz"), "-o", &p("raw.tif"), "-q"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("already normalised"), "the raw cloud: {err}");
+}

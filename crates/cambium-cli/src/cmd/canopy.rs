@@ -11,6 +11,15 @@ use std::path::{Path, PathBuf};
 /// A terrain model of the cloud's own ground or of a DTM raster.
 type Terrain = Box<dyn TerrainModel>;
 
+/// Level ground at a fixed elevation: a normalised cloud's.
+struct Level(f64);
+
+impl TerrainModel for Level {
+    fn height(&self, _x: f64, _y: f64) -> f64 {
+        self.0
+    }
+}
+
 /// Heights above ground of a cloud and its terrain model: z itself (and no terrain) when
 /// normalised, else from --dtm, else from the ground class when the cloud has one, else CSF
 /// ground, and a TIN.
@@ -22,6 +31,15 @@ fn heights(
     if how.normalized {
         return Ok((cloud.z.clone(), None));
     }
+    if how.dtm.is_none() {
+        if let Some(cls) = &cloud.classification {
+            let ground = (0..cloud.len()).filter(|&i| cls[i] == 2).map(|i| cloud.z[i]);
+            if let Some(at) = cambium::terrain::ground_at_zero(ground) {
+                warn_taken_as_normalized(input, &at);
+                return Ok((cloud.z.clone(), None));
+            }
+        }
+    }
     let terrain: Terrain = match &how.dtm {
         Some(path) => Box::new(super::ground::read_dtm(path, input, cloud)?),
         None => Box::new(super::ground::terrain_of(input, cloud, &how.terrain, true)?),
@@ -32,10 +50,23 @@ fn heights(
     ))
 }
 
+/// Says that a cloud whose ground returns sit at z = 0 is read as normalised.
+fn warn_taken_as_normalized(input: &Path, at: &cambium::terrain::GroundAtZero) {
+    tracing::warn!(
+        "{}: its ground-class points lie at z = 0 (half within {:.2} m, 95 % within {:.2} m): \
+         taken as already normalised, z as height above ground (as lidR reads it); give --dtm \
+         for heights above a terrain model",
+        input.display(),
+        at.median_abs_m,
+        at.p95_abs_m
+    );
+}
+
 /// How a canopy command reads its cloud and finds its ground.
 #[derive(clap::Args, Debug)]
 pub struct CloudIn {
-    /// z is already height above ground.
+    /// z is already height above ground (found without it when the ground-class points lie at
+    /// z = 0: half within 0.2 m, 95 % within 0.5 m).
     #[arg(long)]
     pub normalized: bool,
     /// Heights above a DTM raster, GeoTIFF or ESRI ASCII grid (same CRS and vertical datum as the cloud) rather than above
@@ -68,8 +99,9 @@ fn read(path: &Path, io: &InputArgs, ctx: &Ctx) -> anyhow::Result<cambium::Point
 /// rasterize_canopy: p2r (highest point per cell, --subcircle widens each point), tin
 /// (triangulated first returns), pitfree (Khosravipour et al. 2014, lidR's default thresholds
 /// 0,2,5,10,15 m and max edges 0, 1 m). A raw cloud is normalised first (its ground class when it
-/// has one, else CSF); pass --normalized when z is already height above ground, --dsm for a
-/// surface model of elevations. p2r from LAS/LAZ reads the file as a stream (memory: the raster,
+/// has one, else CSF); pass --normalized when z is already height above ground (a cloud whose
+/// ground-class points lie at z = 0 is taken as such, with a warning), --dsm for a surface
+/// model of elevations. p2r from LAS/LAZ reads the file as a stream (memory: the raster,
 /// and a raw cloud's ground points, read in a first pass).
 #[derive(clap::Args, Debug)]
 pub struct ChmArgs {
@@ -408,6 +440,11 @@ fn stream_grid(
         // Cells keyed by elevation do not need the terrain while the file streams: one pass.
         match canopy::highest::highest_points_and_ground_of_las(path, res, &ctx.progress()) {
             Ok((mut g, ground)) => {
+                if let Some(at) = cambium::terrain::ground_at_zero(ground.iter().map(|p| p[2])) {
+                    warn_taken_as_normalized(path, &at);
+                    g.subtract_terrain(&Level(0.0));
+                    return finish_stream(path, Ok((g, None)));
+                }
                 let Some(tin) = terrain(&ground)? else {
                     return Ok(None);
                 };
@@ -418,12 +455,29 @@ fn stream_grid(
         }
     } else {
         let ground = canopy::highest::ground_points_of_las(path, &ctx.progress())?;
+        if let Some(at) = cambium::terrain::ground_at_zero(ground.iter().map(|p| p[2])) {
+            warn_taken_as_normalized(path, &at);
+            return finish_stream(
+                path,
+                canopy::highest::highest_points_of_las(path, res, None, false, &ctx.progress())
+                    .map(|g| (g, None)),
+            );
+        }
         let Some(tin) = terrain(&ground)? else {
             return Ok(None);
         };
         canopy::highest::highest_points_of_las(path, res, Some(&tin), false, &ctx.progress())
             .map(|g| (g, Some(Box::new(tin) as Terrain)))
     };
+    finish_stream(path, grid)
+}
+
+/// A streamed grid, or `None` (read the whole cloud instead) when some points lay outside the
+/// header's bounds or the bounds give no grid.
+fn finish_stream(
+    path: &Path,
+    grid: Result<(canopy::HighestPoints, Option<Terrain>), canopy::highest::StreamError>,
+) -> anyhow::Result<Option<(canopy::HighestPoints, Option<Terrain>)>> {
     match grid {
         Ok((g, tin)) if g.outside == 0 && g.filled() > 0 => Ok(Some((g, tin))),
         Ok((g, _)) => {

@@ -44,6 +44,34 @@ impl TerrainModel for Tin {
 
 use crate::cloud::{class, PointCloud};
 
+/// How closely a cloud's ground-class returns sit at z = 0 (m): a cloud already normalised.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroundAtZero {
+    pub median_abs_m: f64,
+    pub p95_abs_m: f64,
+}
+
+/// Whether ground returns (their z) say the cloud is already normalised, as lidR's example
+/// clouds and any `normalize_height` output are: at least 20 of them, half within 0.2 m of
+/// zero and 95 % within 0.5 m. Normalising such a cloud again subtracts a triangulation of its
+/// ground's noise (lidR's MixedConifer: ground median 0.07 m, 95 % within 0.18 m, the highest
+/// 0.42 m; normalised again, 69 % of its 0.5 m canopy cells moved by over 5 cm, up to 0.42 m,
+/// and 3 % of its lmf tops). A raw cloud passes only when its terrain is level at elevation
+/// 0 to within half a metre over the whole file (a levelled local frame), whose heights then
+/// differ from its normalisation's by no more.
+pub fn ground_at_zero(ground_z: impl Iterator<Item = f64>) -> Option<GroundAtZero> {
+    let mut a: Vec<f64> = ground_z.filter(|z| z.is_finite()).map(f64::abs).collect();
+    if a.len() < 20 {
+        return None;
+    }
+    let median_abs_m = crate::stems::curve::quantile(&mut a, 0.5);
+    let p95_abs_m = crate::stems::curve::quantile(&mut a, 0.95);
+    (median_abs_m <= 0.2 && p95_abs_m <= 0.5).then_some(GroundAtZero {
+        median_abs_m,
+        p95_abs_m,
+    })
+}
+
 /// Ground filters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "method", rename_all = "snake_case")]
@@ -109,4 +137,29 @@ pub fn classify_ground(cloud: &mut PointCloud, how: &Ground) -> Result<usize, Gr
         };
     }
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ground_at_zero_tells_a_normalised_cloud_from_a_raw_one() {
+        // lidR's MixedConifer: ground returns at 0–0.42 m, median 0.07.
+        let noisy = (0..500).map(|i| 0.42 * ((i * 37 % 500) as f64 / 500.0).powi(3));
+        let at = ground_at_zero(noisy).unwrap();
+        assert!(at.median_abs_m < 0.1 && at.p95_abs_m < 0.4, "{at:?}");
+        // A raw cloud's elevations, a slope through zero, too few points, or NaN alone: no.
+        assert!(ground_at_zero((0..500).map(|i| 1000.0 + i as f64 * 0.01)).is_none());
+        assert!(ground_at_zero((0..500).map(|i| (i as f64 - 250.0) * 0.01)).is_none());
+        assert!(ground_at_zero((0..10).map(|_| 0.0)).is_none());
+        assert!(ground_at_zero((0..100).map(|_| f64::NAN)).is_none());
+        assert_eq!(
+            ground_at_zero((0..100).map(|_| 0.0)),
+            Some(GroundAtZero {
+                median_abs_m: 0.0,
+                p95_abs_m: 0.0
+            })
+        );
+    }
 }
