@@ -409,14 +409,25 @@ fn stream_grid(
     if !matches!(cambium::io::detect(path)?, Format::Las | Format::Laz) {
         return Ok(None);
     }
-    let terrain = |ground: &[[f64; 3]]| -> anyhow::Result<Option<Tin>> {
+    // What the ground class says: none (classify the whole cloud instead), a cloud already
+    // normalised, or the terrain.
+    enum Ground {
+        Unclassified,
+        AtZero,
+        Tin(Tin),
+    }
+    let terrain = |ground: &[[f64; 3]]| -> anyhow::Result<Ground> {
         if ground.len() < 3 {
             tracing::info!("no ground class: reading the whole cloud to classify its ground");
-            return Ok(None);
+            return Ok(Ground::Unclassified);
+        }
+        if let Some(at) = cambium::terrain::ground_at_zero(ground.iter().map(|p| p[2])) {
+            warn_taken_as_normalized(path, &at);
+            return Ok(Ground::AtZero);
         }
         let tin = Tin::from_points(ground, 0.2)
             .with_context(|| format!("{}: the terrain model", path.display()))?;
-        Ok(Some(tin))
+        Ok(Ground::Tin(tin))
     };
     let grid = if how.normalized || elevations {
         canopy::highest::highest_points_of_las(path, res, None, false, &ctx.progress()).map(|g| (g, None))
@@ -439,45 +450,35 @@ fn stream_grid(
     } else if key_by_elevation {
         // Cells keyed by elevation do not need the terrain while the file streams: one pass.
         match canopy::highest::highest_points_and_ground_of_las(path, res, &ctx.progress()) {
-            Ok((mut g, ground)) => {
-                if let Some(at) = cambium::terrain::ground_at_zero(ground.iter().map(|p| p[2])) {
-                    warn_taken_as_normalized(path, &at);
+            Ok((mut g, ground)) => match terrain(&ground)? {
+                Ground::Unclassified => return Ok(None),
+                Ground::AtZero => {
                     g.subtract_terrain(&Level(0.0));
-                    return finish_stream(path, Ok((g, None)));
+                    Ok((g, None))
                 }
-                let Some(tin) = terrain(&ground)? else {
-                    return Ok(None);
-                };
-                g.subtract_terrain(&tin);
-                Ok((g, Some(Box::new(tin) as Terrain)))
-            }
+                Ground::Tin(tin) => {
+                    g.subtract_terrain(&tin);
+                    Ok((g, Some(Box::new(tin) as Terrain)))
+                }
+            },
             Err(e) => Err(e),
         }
     } else {
         let ground = canopy::highest::ground_points_of_las(path, &ctx.progress())?;
-        if let Some(at) = cambium::terrain::ground_at_zero(ground.iter().map(|p| p[2])) {
-            warn_taken_as_normalized(path, &at);
-            return finish_stream(
-                path,
-                canopy::highest::highest_points_of_las(path, res, None, false, &ctx.progress())
-                    .map(|g| (g, None)),
-            );
-        }
-        let Some(tin) = terrain(&ground)? else {
-            return Ok(None);
+        let tin = match terrain(&ground)? {
+            Ground::Unclassified => return Ok(None),
+            Ground::AtZero => None,
+            Ground::Tin(tin) => Some(tin),
         };
-        canopy::highest::highest_points_of_las(path, res, Some(&tin), false, &ctx.progress())
-            .map(|g| (g, Some(Box::new(tin) as Terrain)))
+        canopy::highest::highest_points_of_las(
+            path,
+            res,
+            tin.as_ref().map(|t| t as _),
+            false,
+            &ctx.progress(),
+        )
+        .map(|g| (g, tin.map(|t| Box::new(t) as Terrain)))
     };
-    finish_stream(path, grid)
-}
-
-/// A streamed grid, or `None` (read the whole cloud instead) when some points lay outside the
-/// header's bounds or the bounds give no grid.
-fn finish_stream(
-    path: &Path,
-    grid: Result<(canopy::HighestPoints, Option<Terrain>), canopy::highest::StreamError>,
-) -> anyhow::Result<Option<(canopy::HighestPoints, Option<Terrain>)>> {
     match grid {
         Ok((g, tin)) if g.outside == 0 && g.filled() > 0 => Ok(Some((g, tin))),
         Ok((g, _)) => {

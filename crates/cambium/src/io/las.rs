@@ -67,8 +67,6 @@ pub struct LasHeader {
     pub extra_bytes: Vec<ExtraDescriptor>,
     pub vlr_count: usize,
     pub file_size: u64,
-    /// Byte where the point records (or the LAZ chunks) start.
-    pub offset_to_points: u64,
     /// Where the scans were taken from, from cambium's own VLR ([`scan_origins_vlr`]).
     pub scan_origins: Vec<[f64; 3]>,
 }
@@ -231,22 +229,15 @@ fn precheck(path: &Path, file: &mut File) -> Result<()> {
     Ok(())
 }
 
-/// The header's offset to the point data (bytes 96–99), checked by [`precheck`].
-fn offset_to_points(path: &Path) -> Result<u64> {
-    let mut head = [0u8; 100];
-    let mut f = File::open(path).map_err(|e| Error::io(path, e))?;
-    f.read_exact(&mut head).map_err(|e| Error::io(path, e))?;
-    Ok(le_u32(&head, 96) as u64)
-}
-
-fn open_las(path: &Path) -> Result<las::Reader> {
+/// The file's header and VLRs, with the file positioned at its first point record.
+fn open_las(path: &Path) -> Result<(las::Header, BufReader<File>)> {
     let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
     precheck(path, &mut file)?;
-    let reader = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        las::Reader::new(BufReader::with_capacity(1 << 20, file))
-    }))
-    .map_err(|_| Error::format(path, "the LAS/LAZ decoder failed on this header"))?;
-    reader.map_err(|e| Error::format(path, format!("invalid LAS/LAZ header: {e}")))
+    let mut read = BufReader::with_capacity(1 << 20, file);
+    let header = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| las::Header::new(&mut read)))
+        .map_err(|_| Error::format(path, "the LAS/LAZ decoder failed on this header"))?
+        .map_err(|e| Error::format(path, format!("invalid LAS/LAZ header: {e}")))?;
+    Ok((header, read))
 }
 
 fn raw_vlr(v: &las::Vlr) -> RawVlr {
@@ -423,13 +414,12 @@ fn decode_extra_descriptors(header: &las::Header, path: &Path) -> Result<Vec<Ext
 
 /// Reads the header of a LAS/LAZ file (and checks it against the file's size).
 pub fn read_header(path: &Path) -> Result<LasHeader> {
-    let reader = open_las(path)?;
+    let (h, _) = open_las(path)?;
     let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
-    header_of(&reader, path, file_size)
+    header_of(&h, path, file_size)
 }
 
-fn header_of(reader: &las::Reader, path: &Path, file_size: u64) -> Result<LasHeader> {
-    let h = reader.header();
+fn header_of(h: &las::Header, path: &Path, file_size: u64) -> Result<LasHeader> {
     let crs = decode_crs(h);
     super::warn_if_in_feet(crs.as_ref(), path);
     let fmt = h.point_format();
@@ -462,7 +452,6 @@ fn header_of(reader: &las::Reader, path: &Path, file_size: u64) -> Result<LasHea
         extra_bytes,
         vlr_count: h.all_vlrs().count(),
         file_size,
-        offset_to_points: offset_to_points(path)?,
         scan_origins: h
             .all_vlrs()
             .find(|v| is_scan_origins_vlr(v))
@@ -519,11 +508,10 @@ impl LasChunks {
 
     /// Opens the file to read only `fields` (with x, y, z and the return numbers).
     pub fn open_fields(path: &Path, fields: Fields) -> Result<LasChunks> {
-        let reader = open_las(path)?;
+        let (h, points) = open_las(path)?;
         super::atomic::note_input(path);
         let file_size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
-        let header = header_of(&reader, path, file_size)?;
-        let h = reader.header();
+        let header = header_of(&h, path, file_size)?;
         let layout = LasLayout {
             version: header.version,
             point_format: header.point_format,
@@ -540,7 +528,7 @@ impl LasChunks {
             file_source_id: h.file_source_id(),
             gps_time_standard: matches!(h.gps_time_type(), las::GpsTimeType::Standard),
         };
-        let (source, skips_layers) = open_records(path, h, &header, fields)?;
+        let (source, skips_layers) = open_records(path, points, &h, &header, fields)?;
         let (records, spent, thread) = spawn_reader(source, &header, path);
         Ok(LasChunks {
             header,
@@ -596,11 +584,13 @@ impl Drop for LasChunks {
 /// The file's point records, positioned at the first: a LAS file's bytes, or a LAZ file's
 /// decompressor (LASzip's chunked ones in parallel; a layered file's for `fields` alone, when
 /// its records are the header's); with whether layers are skipped.
-fn open_records(path: &Path, h: &las::Header, header: &LasHeader, fields: Fields) -> Result<(Records, bool)> {
-    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
-    file.seek(SeekFrom::Start(header.offset_to_points))
-        .map_err(|e| Error::io(path, e))?;
-    let source = BufReader::with_capacity(1 << 20, file);
+fn open_records(
+    path: &Path,
+    source: BufReader<File>,
+    h: &las::Header,
+    header: &LasHeader,
+    fields: Fields,
+) -> Result<(Records, bool)> {
     if !header.compressed {
         return Ok((Records::Las(source), false));
     }
