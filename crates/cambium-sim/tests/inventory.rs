@@ -18,10 +18,20 @@ fn scanned_plot(
     at: impl Fn(f64) -> Vec<[f64; 2]>,
     origin: [f64; 3],
 ) -> (forest::Generated, cambium::PointCloud) {
+    scanned_stand(seed, 400.0, at, origin)
+}
+
+/// As [`scanned_plot`], `density` stems a hectare.
+fn scanned_stand(
+    seed: u64,
+    density: f64,
+    at: impl Fn(f64) -> Vec<[f64; 2]>,
+    origin: [f64; 3],
+) -> (forest::Generated, cambium::PointCloud) {
     let p = ForestParams {
         plot_size_m: 30.0,
         buffer_m: 5.0,
-        density_per_ha: 400.0,
+        density_per_ha: density,
         ..ForestParams::default()
     };
     let g = forest::generate(&p, seed);
@@ -115,6 +125,27 @@ fn single_scan_tls_plot_with_shrubs_and_lean() {
     // always brings is the flag: the tops it calls seen are.
     assert!(r.height.rmse < 2.0);
     assert!(s_with < 1.3 && s_with < 0.6 * s_without && n_with >= 5);
+}
+
+#[test]
+fn a_dense_stand_with_no_top_in_sight_is_not_metres_too_low() {
+    // 800 stems/ha scanned once: the crowns close over the scanner; 2 of its 94 tops are seen.
+    // The hidden tops are lower bounds; the stand curve runs through the least hidden of them
+    // (their upper quartile), not their middle, which put the heights 2.5 m low on average.
+    let (g, cloud) = scanned_stand(12, 800.0, |_| vec![[0.0, 0.0]], [0.0; 3]);
+    let res = inventory(&cloud, &Inventory::tls(), &NoProgress).unwrap();
+    let truth: Vec<TreeRow> = g.trees.iter().map(|t| t.row()).collect();
+    let r = score(&res.trees, &truth, [0.0, 0.0], 15.0);
+    eprintln!("{r:?}");
+    let seen = res.trees.iter().filter(|t| t.top_seen).count();
+    eprintln!("{seen} of {} tops seen", res.trees.len());
+    assert!(r.precision >= 0.95 && r.recall >= 0.8, "{r:?}");
+    assert!(
+        r.height.rmse < 2.5 && r.height.bias.abs() < 1.5,
+        "height RMSE {} m, bias {} m",
+        r.height.rmse,
+        r.height.bias
+    );
 }
 
 /// A 20 m plot walked with a rotating-head scanner (a handheld or backpack MLS: VLP-16-like,

@@ -678,6 +678,18 @@ fn refine_in_metres(xs: &[f64], hs: &[f64], start: (f64, f64)) -> StandCurve {
     StandCurve { a, b, sd: 0.0 }
 }
 
+/// The slope b of Schumacher's curve (DBH in metres) where the rows cannot tell it: the fit
+/// of ln(H − 1.3) on 1 / DBH over the 972 SYSSIFOSS trees of 10 cm or more (Weiser et al.
+/// 2022, ESSD 14: 2989; field DBH, LiDAR heights; temperate mixed stands) gives −0.153, its
+/// six plots −0.10 to −0.17 and its species −0.12 (Carpinus) to −0.20 (Pseudotsuga); the
+/// tropical Nouragues trees of BIOMASS (888 of 10 cm or more) −0.11; the simulator's
+/// Chapman–Richards curve −0.17 between 20 and 50 cm.
+const GENERIC_SLOPE: f64 = -0.15;
+
+/// Where between the lower bounds the curve of a stand with no top in sight runs (the share
+/// of bounds under it): [`StandCurve::through_bounds`].
+const BOUNDS_QUANTILE: f64 = 0.75;
+
 /// Breast height (m): where the curve starts.
 const BREAST_HEIGHT_M: f64 = 1.3;
 
@@ -692,8 +704,9 @@ impl StandCurve {
     /// the curve says nothing against it, one above says the curve is too low there. So, with
     /// at least three uncensored rows, the curve is the robust fit through them and the bounds
     /// above it, refitted until that set settles (a censored regression in the limit of exact
-    /// heights); else the bounds of hidden tops would pull the curve down. Fewer: the robust
-    /// fit of all. Each fit starts as a robust line in (1 / DBH, ln(H − 1.3)) and is refined in
+    /// heights); else the bounds of hidden tops would pull the curve down. Fewer: the bounds'
+    /// upper quartile under the generic slope ([`StandCurve::through_bounds`]); so too the
+    /// slope of a fit whose heights fall with DBH. Each fit starts as a robust line in (1 / DBH, ln(H − 1.3)) and is refined in
     /// metres, so that a tall tree's error weighs what a short one's does (on simulated TLS
     /// seeds 11–22 the mean height RMSE is the same either way, 1.71 m; MLS seeds 11–15 0.78
     /// against 0.79 m).
@@ -710,28 +723,77 @@ impl StandCurve {
             refine_in_metres(&xs, &hs, (a, b))
         };
         let exact = rows.iter().filter(|r| !r.2).count();
-        let mut fit = if exact >= 3 {
-            line(&|r| !r.2)
-        } else {
-            line(&|_| true)
-        };
-        if exact >= 3 {
-            let mut kept: Option<Vec<bool>> = None;
-            for _ in 0..20 {
-                let c = fit;
-                let keep = |r: &(f64, f64, bool)| !r.2 || r.1 > c.at(r.0);
-                let next: Vec<bool> = rows.iter().map(keep).collect();
-                if kept.as_ref() == Some(&next) {
-                    break;
-                }
-                fit = line(&keep);
-                kept = Some(next);
+        if exact < 3 {
+            return StandCurve::through_bounds(rows);
+        }
+        let mut fit = line(&|r| !r.2);
+        let mut kept: Option<Vec<bool>> = None;
+        for _ in 0..20 {
+            let c = fit;
+            let keep = |r: &(f64, f64, bool)| !r.2 || r.1 > c.at(r.0);
+            let next: Vec<bool> = rows.iter().map(keep).collect();
+            if kept.as_ref() == Some(&next) {
+                break;
             }
+            fit = line(&keep);
+            kept = Some(next);
+        }
+        if fit.b > 0.0 {
+            // Heights falling with DBH: no stand grows so; the rows are too few or too
+            // scattered to tell the slope, so it takes the generic one.
+            let kept: Vec<(f64, f64, bool)> = rows
+                .iter()
+                .copied()
+                .filter(|r| !r.2 || r.1 > fit.at(r.0))
+                .collect();
+            fit = StandCurve::with_slope(&kept, GENERIC_SLOPE, 0.5);
         }
         let res: Vec<f64> = rows
             .iter()
-            .filter(|r| exact < 3 || !r.2)
+            .filter(|r| !r.2)
             .map(|r| (r.1 - fit.at(r.0)).abs())
+            .collect();
+        StandCurve {
+            sd: (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD),
+            ..fit
+        }
+    }
+
+    /// The curve of slope `b` whose level leaves the share `q` of the rows under it (each
+    /// row's level is ln(H − 1.3) − b / DBH; the curve takes their `q` quantile).
+    fn with_slope(rows: &[(f64, f64, bool)], b: f64, q: f64) -> StandCurve {
+        let mut levels: Vec<f64> = rows
+            .iter()
+            .map(|r| (r.1.max(BREAST_HEIGHT_M + 0.1) - BREAST_HEIGHT_M).ln() - b / r.0)
+            .filter(|a| a.is_finite())
+            .collect();
+        levels.sort_by(f64::total_cmp);
+        let a = match levels.len() {
+            0 => 0.0,
+            n => levels[((q * n as f64).ceil() as usize).clamp(1, n) - 1],
+        };
+        StandCurve { a, b, sd: 0.0 }
+    }
+
+    /// The curve when (almost) every row is a lower bound, a top hidden behind other crowns
+    /// (a dense stand scanned from below, a scanner that looks up too little): the bounds
+    /// fall short of their trees by as much as each was hidden, so their middle would be a
+    /// curve metres too low, and they hardly tell how height grows with DBH. The slope is then
+    /// the generic one ([`GENERIC_SLOPE`]) and the level the bounds' upper quartile
+    /// ([`BOUNDS_QUANTILE`]): the least hidden tops come nearest their trees. Simulated
+    /// single-scan TLS plots of 800 stems/ha, with at most a few tops in sight, seeds 11–14:
+    /// height RMSE 4.86 / 5.43 / 5.55 / 4.53 m with the bounds' robust fit, 2.38 / 1.68 / 1.76
+    /// / 2.88 m with this. Fixed-tilt MLS seeds 12 and 14 (on 12 one reliable top of 33 in
+    /// sight): 6.45 → 2.67 and 2.56 → 1.52 m; seeds 11, 13 and 15 unchanged. Single-scan TLS
+    /// at 400 stems/ha: seed 12 (two tops in sight) 1.59 → 1.93 m, seeds 11 and 13–22 unchanged.
+    fn through_bounds(rows: &[(f64, f64, bool)]) -> StandCurve {
+        let fit = StandCurve::with_slope(rows, GENERIC_SLOPE, BOUNDS_QUANTILE);
+        // The scatter is that of the least hidden tops, the bounds above the curve; those
+        // below it fall short by how much each was hidden.
+        let res: Vec<f64> = rows
+            .iter()
+            .map(|r| r.1 - fit.at(r.0))
+            .filter(|r| *r > 0.0)
             .collect();
         StandCurve {
             sd: (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD),
@@ -883,6 +945,54 @@ mod tests {
     }
 
     #[test]
+    fn a_stand_with_no_top_in_sight_takes_its_curve_from_the_least_hidden_tops() {
+        // Twenty trees, every top hidden (a dense stand seen from below), in an order
+        // unrelated to DBH: five seen nearly to the top (bounds 0–0.4 m short of the curve),
+        // the others 1–8 m short. The bounds' middle runs 3 m under the curve; their upper
+        // quartile with the generic slope runs within a metre and a half of it from 15 to 60 cm.
+        let curve = schumacher;
+        let short = |k: usize| {
+            if k < 5 {
+                0.1 * k as f64
+            } else {
+                1.0 + 0.5 * (k - 5) as f64
+            }
+        };
+        let rows: Vec<(f64, f64, bool)> = (0..20)
+            .map(|k| {
+                let d = 0.15 + 0.45 * ((k * 7) % 20) as f64 / 19.0;
+                (d, curve(d) - short(k), true)
+            })
+            .collect();
+        let fit = StandCurve::fit(&rows);
+        assert_eq!(fit.b, GENERIC_SLOPE);
+        for d in [0.15, 0.3, 0.45, 0.6] {
+            assert!(
+                (fit.at(d) - curve(d)).abs() < 1.5,
+                "at {d}: {} vs {}",
+                fit.at(d),
+                curve(d)
+            );
+        }
+        let middle = StandCurve::with_slope(&rows, GENERIC_SLOPE, 0.5);
+        assert!(middle.at(0.3) < curve(0.3) - 2.5, "{middle:?}");
+        // The least hidden quarter lie above it, the rest under.
+        let above = rows.iter().filter(|r| r.1 > fit.at(r.0)).count();
+        assert!((3..=6).contains(&above), "{above} of 20 above");
+        // Heights that fall with DBH (a few scattered rows) take the generic slope as well.
+        let falling: Vec<(f64, f64, bool)> = [(0.2, 24.0), (0.3, 22.0), (0.4, 21.0), (0.5, 19.0)]
+            .into_iter()
+            .map(|(d, h)| (d, h, false))
+            .collect();
+        let f = StandCurve::fit(&falling);
+        assert_eq!(f.b, GENERIC_SLOPE);
+        assert!(
+            f.at(0.5) > f.at(0.2) && (18.0..26.0).contains(&f.at(0.35)),
+            "{f:?}"
+        );
+    }
+
+    #[test]
     fn a_slender_trees_height_does_not_shape_the_stand_curve() {
         // Two tops in sight on the curve, seven hidden ones half a metre under it, and a
         // 20 cm tree whose crown and treetop agree on a neighbour's top 6 m above its own
@@ -914,8 +1024,13 @@ mod tests {
             curve(0.3)
         );
         // The slender tree is then judged like any other: 6 m over the curve, a neighbour's.
+        // (With two tops in sight the curve has the generic slope, 0.7 m under this one's at
+        // 20 cm.)
         let slender = &h.trees[9];
-        assert!(slender.modelled && (slender.height.unwrap() - curve(0.2)).abs() < 0.7);
+        assert!(
+            slender.modelled && (slender.height.unwrap() - curve(0.2)).abs() < 1.0,
+            "{slender:?}"
+        );
     }
 
     #[test]
