@@ -577,6 +577,15 @@ pub fn settle_with_stand_curve(
             t.height = Some(pred);
             t.modelled = true;
             t.note = Some("top not seen: height from the stand's height–diameter curve");
+        } else if !t.top_seen && measured > pred && measured / d > MAX_SLENDERNESS {
+            // A lower bound above the curve that would make the tree more slender than trees
+            // stand: the top over it is a neighbour's. Simulated single-scan TLS, seeds 11–22:
+            // seed 12 1.93 → 1.74 m (an 18.8 cm tree of 16.6 m had kept a bound of 20.5 m), 19
+            // 2.26 → 2.12, 20 1.55 → 1.28, the others unchanged; 800 stems/ha seed 14 2.88 →
+            // 2.53 m, seeds 11–13 unchanged.
+            t.height = Some(pred);
+            t.modelled = true;
+            t.note = Some("top not seen, and the height it reached would make the tree more slender than 100 × its DBH (a neighbour's top over it): the stand's height–diameter curve's used");
         }
     }
 }
@@ -989,6 +998,40 @@ mod tests {
         assert!(
             f.at(0.5) > f.at(0.2) && (18.0..26.0).contains(&f.at(0.35)),
             "{f:?}"
+        );
+    }
+
+    #[test]
+    fn a_lower_bound_more_slender_than_trees_stand_takes_the_curve() {
+        // Ten tops in sight on the curve; two hidden ones 1.9 m above it: a 15 cm tree (16.0 m,
+        // 107 × its DBH: a neighbour's top over it) and a 30 cm one (78 ×, kept as a bound).
+        let curve = schumacher;
+        let mut dbh: Vec<Option<f64>> = (0..10).map(|k| Some(0.2 + 0.03 * k as f64)).collect();
+        let mut trees: Vec<TreeHeight> = dbh
+            .iter()
+            .map(|d| {
+                let h = curve(d.unwrap());
+                measured(h + 0.2, Some(h), true)
+            })
+            .collect();
+        for d in [0.15, 0.3] {
+            let h = curve(d) + 1.9;
+            dbh.push(Some(d));
+            trees.push(measured(h, Some(h), false));
+        }
+        let mut h = Heights {
+            trees,
+            point_tree: Vec::new(),
+        };
+        settle_with_stand_curve(&mut h, &dbh, &|k, _| Some(k < 10));
+        let (thin, thick) = (&h.trees[10], &h.trees[11]);
+        assert!(
+            thin.modelled && (thin.height.unwrap() - curve(0.15)).abs() < 0.5,
+            "{thin:?}"
+        );
+        assert!(
+            !thick.modelled && thick.height == Some(curve(0.3) + 1.9),
+            "{thick:?}"
         );
     }
 
