@@ -714,18 +714,17 @@ impl StandCurve {
     /// at least three uncensored rows, the curve is the robust fit through them and the bounds
     /// above it, refitted until that set settles (a censored regression in the limit of exact
     /// heights); else the bounds of hidden tops would pull the curve down. Fewer: the bounds'
-    /// upper quartile under the generic slope ([`StandCurve::through_bounds`]); so too the
-    /// slope of a fit whose heights fall with DBH. Each fit starts as a robust line in (1 / DBH, ln(H − 1.3)) and is refined in
-    /// metres, so that a tall tree's error weighs what a short one's does (on simulated TLS
+    /// upper quartile under the generic slope ([`StandCurve::through_bounds`]); a fit whose
+    /// heights fall with DBH takes that slope too. Each fit starts as a robust line in
+    /// (1 / DBH, ln(H − 1.3)) and is refined in metres, so that a tall tree's error weighs what a short one's does (on simulated TLS
     /// seeds 11–22 the mean height RMSE is the same either way, 1.71 m; MLS seeds 11–15 0.78
     /// against 0.79 m).
     fn fit(rows: &[(f64, f64, bool)]) -> StandCurve {
         let line = |keep: &dyn Fn(&(f64, f64, bool)) -> bool| {
-            // Heights at or under breast height count as 10 cm above it, where the form starts.
             let (xs, hs): (Vec<f64>, Vec<f64>) = rows
                 .iter()
                 .filter(|r| keep(r))
-                .map(|r| (1.0 / r.0, r.1.max(BREAST_HEIGHT_M + 0.1)))
+                .map(|r| (1.0 / r.0, above_form_start(r.1)))
                 .unzip();
             let ys: Vec<f64> = hs.iter().map(|h| (h - BREAST_HEIGHT_M).ln()).collect();
             let (a, b, _) = super::curve::robust_line(&xs, &ys);
@@ -749,21 +748,17 @@ impl StandCurve {
         }
         if fit.b > 0.0 {
             // Heights falling with DBH: no stand grows so; the rows are too few or too
-            // scattered to tell the slope, so it takes the generic one.
-            let kept: Vec<(f64, f64, bool)> = rows
-                .iter()
-                .copied()
-                .filter(|r| !r.2 || r.1 > fit.at(r.0))
-                .collect();
-            fit = StandCurve::with_slope(&kept, GENERIC_SLOPE, 0.5);
+            // scattered to tell the slope, so it takes the generic one, over the rows the
+            // censored fit settled on.
+            let settled: Vec<(f64, f64, bool)> = match &kept {
+                Some(k) => rows.iter().zip(k).filter(|(_, &k)| k).map(|(r, _)| *r).collect(),
+                None => rows.to_vec(),
+            };
+            fit = StandCurve::with_slope(&settled, GENERIC_SLOPE, 0.5);
         }
-        let res: Vec<f64> = rows
-            .iter()
-            .filter(|r| !r.2)
-            .map(|r| (r.1 - fit.at(r.0)).abs())
-            .collect();
+        let res: Vec<f64> = rows.iter().filter(|r| !r.2).map(|r| r.1 - fit.at(r.0)).collect();
         StandCurve {
-            sd: (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD),
+            sd: robust_sd(res),
             ..fit
         }
     }
@@ -773,7 +768,7 @@ impl StandCurve {
     fn with_slope(rows: &[(f64, f64, bool)], b: f64, q: f64) -> StandCurve {
         let mut levels: Vec<f64> = rows
             .iter()
-            .map(|r| (r.1.max(BREAST_HEIGHT_M + 0.1) - BREAST_HEIGHT_M).ln() - b / r.0)
+            .map(|r| (above_form_start(r.1) - BREAST_HEIGHT_M).ln() - b / r.0)
             .filter(|a| a.is_finite())
             .collect();
         levels.sort_by(f64::total_cmp);
@@ -805,10 +800,21 @@ impl StandCurve {
             .filter(|r| *r > 0.0)
             .collect();
         StandCurve {
-            sd: (1.4826 * super::curve::median(res)).max(STAND_CURVE_MIN_SD),
+            sd: robust_sd(res),
             ..fit
         }
     }
+}
+
+/// Heights at or under breast height count as 10 cm above it, where the curve's form starts.
+fn above_form_start(h: f64) -> f64 {
+    h.max(BREAST_HEIGHT_M + 0.1)
+}
+
+/// The curve's scatter from residuals (m): 1.4826 × their median absolute value, at least
+/// [`STAND_CURVE_MIN_SD`].
+fn robust_sd(res: Vec<f64>) -> f64 {
+    (1.4826 * super::curve::median(res.into_iter().map(f64::abs).collect())).max(STAND_CURVE_MIN_SD)
 }
 
 #[cfg(test)]
