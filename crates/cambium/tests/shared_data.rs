@@ -377,6 +377,25 @@ fn a_tree_without_its_ground_stands_on_its_foot() {
 }
 
 #[test]
+fn a_stem_beside_a_wide_false_circle_is_found_in_the_mls_clip() {
+    // spanner's MLS clip: a 44 cm stem (a full, noisy ring: a plain Kasa circle through its
+    // 63 points at 1.0–1.6 m gives 0.443 m, 2.8 cm rms) stands 1.35 m from a 30 cm one.
+    // RANSAC drew one 87 cm circle through both near sides at breast height, and that circle,
+    // though it failed as a stem, hid the stem's own candidates from the other bands.
+    use cambium::stems::{inventory, Inventory};
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("spanner/MLS_Clip.laz")).unwrap();
+    let trees = inventory(&c, &Inventory::mls(), &NoProgress).unwrap().trees;
+    let (x, y) = (470_648.537, 3_810_233.613);
+    let t = trees
+        .iter()
+        .find(|t| (t.x - x).hypot(t.y - y) < 0.15)
+        .unwrap_or_else(|| panic!("no stem at {x}, {y} among {} trees", trees.len()));
+    let d = t.dbh_m.unwrap();
+    assert!((0.40..0.50).contains(&d), "DBH {d}");
+}
+
+#[test]
 fn uav_heights_of_stems_under_a_neighbours_crown_agree_with_mls() {
     // spanner's UAS and MLS clips of one patch: 5 UAS trees have a measured height, too few
     // for a full stand curve, and two stems under their neighbours' crowns read 15.2 and

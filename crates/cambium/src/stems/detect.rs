@@ -29,7 +29,7 @@ pub struct Detection {
 
 /// Candidates from the breast-height band and from the bands above and below it (stems hidden
 /// by shrubs at 1.3 m are often visible higher up), merged: a candidate of another band is kept
-/// only where no earlier one stands. The surface points of the `known` stems (axes in the
+/// unless an earlier one is the same stem ([`same_stem`]). The surface points of the `known` stems (axes in the
 /// local frame) are left out of the clusters' circle fits: a later look, which seeks only
 /// stems not yet found, would otherwise fit every known stem again in each of its bands.
 pub fn detect(
@@ -66,10 +66,7 @@ pub fn detect(
         let d = detect_band(pts, p, band, eps0, known);
         eps0.get_or_insert(d.eps);
         for c in d.candidates {
-            if all
-                .iter()
-                .all(|a| (a.x - c.x).hypot(a.y - c.y) > a.r + c.r + 0.05)
-            {
+            if !all.iter().any(|a| same_stem(a, &c)) {
                 all.push(c);
             }
         }
@@ -78,6 +75,17 @@ pub fn detect(
         candidates: all,
         eps: eps0.unwrap_or(p.eps_range.0),
     }
+}
+
+/// Whether two bands' candidates are one stem: each centre within the smaller circle. Overlap
+/// alone is not enough: a band's cluster can hold a stem and its neighbour, and RANSAC may
+/// then draw one wide circle through both near sides; a circle that overlapped it would have
+/// hidden a stem seen cleanly in another band. On spanner's MLS clip a 44 cm stem, a full
+/// ring in every band, was lost so behind an 87 cm circle of the breast-height band (which
+/// then failed as a stem curve); kept, it is found (20 → 22 stems in the clip). The stems that
+/// two overlapping candidates give are thinned by `curve::remove_duplicates`.
+fn same_stem(a: &Candidate, c: &Candidate) -> bool {
+    (a.x - c.x).hypot(a.y - c.y) <= a.r.min(c.r)
 }
 
 /// One point per voxel of `size` among the non-ground points with height above ground in
@@ -269,6 +277,17 @@ mod tests {
         }
         let hag = pts.iter().map(|p| p[2]).collect();
         (PointCloud::from_xyz(&pts), hag)
+    }
+
+    #[test]
+    fn candidates_are_one_stem_only_when_each_centre_lies_in_the_smaller_circle() {
+        let c = |x: f64, r: f64| Candidate { x, y: 0.0, r, n: 50 };
+        // One stem seen in two bands: centres a few centimetres apart.
+        assert!(same_stem(&c(0.0, 0.22), &c(0.03, 0.21)));
+        // A wide circle drawn through two stems' near sides, and one of the stems (spanner's
+        // MLS clip: 0.44 m and 0.22 m radii, 0.6 m apart): both are kept for the stem curves.
+        assert!(!same_stem(&c(0.0, 0.44), &c(0.6, 0.22)));
+        assert!(!same_stem(&c(0.6, 0.22), &c(0.0, 0.44)));
     }
 
     #[test]

@@ -289,6 +289,8 @@ impl Inventory {
             // (Four found 64–83 %, but on spanner's UAS clip 17 stems, several 1.3–1.6 m
             // across or leaning 25–32°, where six find 6 and the TLS clip shows 9 trees.)
             slice_min_points: 6,
+            // The UAV-LiDAR study accepted a stem circle only under 1 m across.
+            max_dbh: 1.0,
             height_voxel: 0.4,
             caliper: false,
             hidden_base: false,

@@ -731,10 +731,14 @@ mod tests {
         let wide = stem_of_radius(&mut rng, 80, 0.6);
         let p = Inventory::uls();
         assert!(fit_trunk(&wide, &p, &Trunks::default()).is_none());
+        // Allowed by the trunk look and by the inventory (whose ULS preset, like the UAV
+        // study, refuses stems over 1 m).
         let t = Trunks {
             max_dbh: 1.6,
             ..Trunks::default()
         };
+        assert!(fit_trunk(&wide, &p, &t).is_none());
+        let p = Inventory { max_dbh: 1.6, ..p };
         let c = fit_trunk(&wide, &p, &t).expect("a wide trunk when allowed");
         assert!((2.0 * c.r - 1.2).abs() < 0.05, "DBH {}", 2.0 * c.r);
     }
