@@ -312,6 +312,24 @@ fn stems_of_a_normalised_breast_height_slice() {
 }
 
 #[test]
+fn a_thin_leaning_pine_gets_its_dbh_at_breast_height() {
+    // treeiso's TLS pine stand (voxelised points): a 15 cm pine leaning 4° fills its band in
+    // (plain circles through its 1.0–1.1 and 1.5–1.6 m points: 14.7 cm both), so it was found
+    // only from 5 m up, with no DBH; set upright, its band gives a candidate at breast height.
+    let Some(data) = shared() else { return };
+    let c = io::read_path(&data.join("treeiso/treeiso_LPine1_demo.laz")).unwrap();
+    let r = cambium::stems::inventory(&c, &cambium::stems::Inventory::tls(), &NoProgress).unwrap();
+    let t = r
+        .trees
+        .iter()
+        .find(|t| (t.x - 5.89).hypot(t.y - 0.26) < 0.15)
+        .expect("the leaning pine");
+    let d = t.dbh_m.expect("a DBH at breast height");
+    assert!((0.13..0.17).contains(&d), "DBH {d}");
+    assert!(r.trees.iter().all(|t| t.dbh_m.is_some()), "every stem with a DBH");
+}
+
+#[test]
 fn default_ground_of_a_raw_tls_stand_lies_at_the_stems_feet() {
     // treeiso's TLS pine stand, ground not removed: about 2,800 points a 0.5 m cloth cell, the
     // ground between 1.0 m below and 0.3 m above z = 0. The paper's nearest-point collision let

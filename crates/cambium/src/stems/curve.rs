@@ -131,11 +131,13 @@ pub fn stem_curve(
     p: &Inventory,
 ) -> Option<Stem> {
     let zone_tree = zone.tree;
+    // A candidate set upright by its band's drift starts from that leaning axis.
+    let (x0, y0) = c.at(1.3);
     let mut axis = Axis {
-        x0: c.x,
-        y0: c.y,
-        bx: 0.0,
-        by: 0.0,
+        x0,
+        y0,
+        bx: c.drift[0],
+        by: c.drift[1],
     };
     let mut r0 = c.r;
     let mut slices: Vec<Slice> = Vec::new();

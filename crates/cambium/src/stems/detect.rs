@@ -3,7 +3,8 @@
 //! The band is thinned to one point per small voxel (so that near and far stems weigh alike),
 //! clustered by DBSCAN, and a cluster is kept when it is compact, spans the band vertically (a
 //! stem, not a branch or a low shrub top), and a RANSAC circle of a plausible radius explains at
-//! least 40 % of it.
+//! least 40 % of it. A cluster with no such circle is tried again set upright by its points'
+//! drift with height (a thin, leaning stem's band fills in), and the candidate keeps that drift.
 
 use super::height::Axis;
 use super::Inventory;
@@ -15,10 +16,25 @@ use rayon::prelude::*;
 /// A stem candidate, in the local frame (coordinates minus the inventory's origin).
 #[derive(Clone, Debug)]
 pub struct Candidate {
+    /// The circle's centre at height above ground `h`.
     pub x: f64,
     pub y: f64,
     pub r: f64,
     pub n: usize,
+    pub h: f64,
+    /// The centre's drift per metre of height, when the band's points were set upright by
+    /// it (a leaning stem); zero otherwise.
+    pub drift: [f64; 2],
+}
+
+impl Candidate {
+    /// The centre at height `h`, moved along the candidate's drift.
+    pub fn at(&self, h: f64) -> (f64, f64) {
+        (
+            self.x + self.drift[0] * (h - self.h),
+            self.y + self.drift[1] * (h - self.h),
+        )
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -84,8 +100,16 @@ pub fn detect(
 /// ring in every band, was lost so behind an 87 cm circle of the breast-height band (which
 /// then failed as a stem curve); kept, it is found (20 → 22 stems in the clip). The stems that
 /// two overlapping candidates give are thinned by `curve::remove_duplicates`.
+/// A leaning stem's candidates, each set upright about its own band, are compared at one
+/// height along the drift either knows.
 fn same_stem(a: &Candidate, c: &Candidate) -> bool {
-    (a.x - c.x).hypot(a.y - c.y) <= a.r.min(c.r)
+    let (cx, cy) = if c.drift != [0.0, 0.0] {
+        c.at(a.h)
+    } else {
+        let (ax, ay) = a.at(c.h);
+        (c.x + a.x - ax, c.y + a.y - ay)
+    };
+    (a.x - cx).hypot(a.y - cy) <= a.r.min(c.r)
 }
 
 /// One point per voxel of `size` among the non-ground points with height above ground in
@@ -167,9 +191,8 @@ fn known_reach(a: &Axis) -> f64 {
 /// The stem circles in one cluster of the band (of height `band`), taken out one by one, among
 /// the cluster's points that are not on a `known` stem.
 fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64, known: &[Axis]) -> Vec<Candidate> {
-    let mut candidates = Vec::new();
     if m.len() < 3 * p.min_pts {
-        return candidates;
+        return Vec::new();
     }
     let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
     for &i in m {
@@ -185,7 +208,7 @@ fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64, known:
             dz = hi[2] - lo[2],
             "cluster rejected: too flat for a stem"
         );
-        return candidates;
+        return Vec::new();
     }
     let mid = 0.5 * (lo[2] + hi[2]) - 1.3;
     let near: Vec<&Axis> = known
@@ -201,13 +224,59 @@ fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64, known:
         near.iter()
             .all(|a| (q[0] - a.x - a.slope_x * dh).hypot(q[1] - a.y - a.slope_y * dh) > known_reach(a))
     };
-    // A cluster may hold a stem and the shrub or branch touching it, or two stems: take
-    // circles out of it one by one while they look like stems.
-    let mut xy: Vec<[f64; 2]> = m
-        .iter()
-        .filter(|&&i| off_known(&pts[i]))
-        .map(|&i| [pts[i][0], pts[i][1]])
-        .collect();
+    let mine: Vec<[f64; 3]> = m.iter().map(|&i| pts[i]).filter(|q| off_known(q)).collect();
+    let compact = (hi[0] - lo[0]).hypot(hi[1] - lo[1]) <= 1.5 * p.max_dbh + 0.3;
+    let plain: Vec<[f64; 2]> = mine.iter().map(|q| [q[0], q[1]]).collect();
+    let zm = 0.5 * (lo[2] + hi[2]);
+    let found = take_circles(plain, p, compact, zm, [0.0, 0.0]);
+    if !found.is_empty() {
+        return found;
+    }
+    // A leaning stem's ring moves across the band (10° over 0.6 m: 11 cm), and a thin one's
+    // projection fills in, so it fails as hollow. The cluster's points are then set upright
+    // by their drift with height and tried again. (Tried first, the drift of a stem with a
+    // shrub beside it would skew a circle that the plain projection finds.)
+    match drift_per_metre(&mine) {
+        // Upright, a drift under 1 cm across the band would change nothing.
+        Some((bx, by)) if bx.hypot(by) * band > 0.01 => {
+            let upright: Vec<[f64; 2]> = mine
+                .iter()
+                .map(|q| [q[0] - bx * (q[2] - zm), q[1] - by * (q[2] - zm)])
+                .collect();
+            take_circles(upright, p, compact, zm, [bx, by])
+        }
+        _ => found,
+    }
+}
+
+/// The least-squares drift of x and y per metre of height over the points, `None` when they
+/// span no height or the drift is steeper than 45°.
+fn drift_per_metre(q: &[[f64; 3]]) -> Option<(f64, f64)> {
+    let n = q.len() as f64;
+    let mz = q.iter().map(|p| p[2]).sum::<f64>() / n;
+    let mx = q.iter().map(|p| p[0]).sum::<f64>() / n;
+    let my = q.iter().map(|p| p[1]).sum::<f64>() / n;
+    let szz: f64 = q.iter().map(|p| (p[2] - mz).powi(2)).sum();
+    if !(szz > 1e-9) {
+        return None;
+    }
+    let bx = q.iter().map(|p| (p[0] - mx) * (p[2] - mz)).sum::<f64>() / szz;
+    let by = q.iter().map(|p| (p[1] - my) * (p[2] - mz)).sum::<f64>() / szz;
+    (bx.hypot(by) <= 1.0).then_some((bx, by))
+}
+
+/// Stem circles taken out of a cluster's projected points one by one while they look like
+/// stems: a cluster may hold a stem and the shrub or branch touching it, or two stems.
+/// `compact`: the cluster is no wider than one stem, whose circle must then explain 40 % of it.
+/// The points are the band's at height `h`, set upright by `drift` (per metre).
+fn take_circles(
+    mut xy: Vec<[f64; 2]>,
+    p: &Inventory,
+    compact: bool,
+    h: f64,
+    drift: [f64; 2],
+) -> Vec<Candidate> {
+    let mut candidates = Vec::new();
     for round in 0..4 {
         if xy.len() < 3 * p.min_pts {
             break;
@@ -228,8 +297,7 @@ fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64, known:
             .iter()
             .filter(|q| (q[0] - c.x).hypot(q[1] - c.y) < 0.7 * c.r)
             .count();
-        let compact = round == 0 && (hi[0] - lo[0]).hypot(hi[1] - lo[1]) <= 1.5 * p.max_dbh + 0.3;
-        let enough = if compact {
+        let enough = if compact && round == 0 {
             c.n as f64 >= 0.4 * xy.len() as f64
         } else {
             c.n >= 3 * p.min_pts
@@ -251,6 +319,8 @@ fn cluster_stems(pts: &[[f64; 3]], m: &[usize], p: &Inventory, band: f64, known:
             y: c.y,
             r: c.r,
             n: c.n,
+            h,
+            drift,
         });
         let reach = c.r + 3.0 * p.fit_threshold;
         xy.retain(|q| (q[0] - c.x).hypot(q[1] - c.y) > reach);
@@ -280,8 +350,40 @@ mod tests {
     }
 
     #[test]
+    fn a_thin_leaning_stem_is_found_though_its_band_fills_in() {
+        // A 13 cm stem leaning 10°: across the 0.6 m band its ring moves 11 cm, more than its
+        // radius, so the band's projection is a filled patch (treeiso's TLS stand: a 15 cm
+        // pine leaning 4° among voxelised points, found only from 5 m up, with no DBH).
+        let (r, lean) = (0.065, 10f64.to_radians().tan());
+        let mut pts = Vec::new();
+        for k in 0..270 {
+            let h = 0.3 + 0.01 * k as f64;
+            for a in 0..40 {
+                let t = a as f64 / 40.0 * std::f64::consts::TAU + 0.37 * k as f64;
+                pts.push([lean * h + r * t.cos(), r * t.sin(), h]);
+            }
+        }
+        let hag: Vec<f64> = pts.iter().map(|p| p[2]).collect();
+        let cloud = PointCloud::from_xyz(&pts);
+        let ground = vec![false; cloud.len()];
+        let found = detect(&cloud, &hag, &ground, [0.0, 0.0], &Inventory::tls(), &[]).candidates;
+        assert_eq!(found.len(), 1, "{found:?}");
+        let c = &found[0];
+        assert!((c.r - r).abs() < 0.01, "{c:?}");
+        // Set upright about the middle of its band, it stands on the axis at that height.
+        assert!(c.y.abs() < 0.02 && (0.9..1.7).contains(&(c.x / lean)), "{c:?}");
+    }
+
+    #[test]
     fn candidates_are_one_stem_only_when_each_centre_lies_in_the_smaller_circle() {
-        let c = |x: f64, r: f64| Candidate { x, y: 0.0, r, n: 50 };
+        let c = |x: f64, r: f64| Candidate {
+            x,
+            y: 0.0,
+            r,
+            n: 50,
+            h: 1.3,
+            drift: [0.0, 0.0],
+        };
         // One stem seen in two bands: centres a few centimetres apart.
         assert!(same_stem(&c(0.0, 0.22), &c(0.03, 0.21)));
         // A wide circle drawn through two stems' near sides, and one of the stems (spanner's

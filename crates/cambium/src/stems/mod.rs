@@ -649,8 +649,9 @@ fn measure_stems(
         let fresh: Vec<detect::Candidate> = candidates
             .iter()
             .filter(|c| {
+                let (cx, cy) = c.at(1.3 + h);
                 stems.iter().all(|s| {
-                    (c.x - s.x - s.slope_x * h).hypot(c.y - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
+                    (cx - s.x - s.slope_x * h).hypot(cy - s.y - s.slope_y * h) > s.r_seed + c.r + 0.3
                 })
             })
             .cloned()
