@@ -103,12 +103,8 @@ pub fn detect(
 /// A leaning stem's candidates, each set upright about its own band, are compared at one
 /// height along the drift either knows.
 fn same_stem(a: &Candidate, c: &Candidate) -> bool {
-    let (cx, cy) = if c.drift != [0.0, 0.0] {
-        c.at(a.h)
-    } else {
-        let (ax, ay) = a.at(c.h);
-        (c.x + a.x - ax, c.y + a.y - ay)
-    };
+    let drift = if c.drift != [0.0, 0.0] { c.drift } else { a.drift };
+    let (cx, cy) = (c.x + drift[0] * (a.h - c.h), c.y + drift[1] * (a.h - c.h));
     (a.x - cx).hypot(a.y - cy) <= a.r.min(c.r)
 }
 

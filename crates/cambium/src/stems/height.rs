@@ -1007,19 +1007,26 @@ mod tests {
         );
     }
 
+    /// `n` trees from 20 cm up by `step` (m), their treetops in sight on [`schumacher`]'s
+    /// curve and their crowns `over` (m) above it: reliable rows.
+    fn reliable_on_curve(n: usize, step: f64, over: f64) -> (Vec<Option<f64>>, Vec<TreeHeight>) {
+        let dbh: Vec<Option<f64>> = (0..n).map(|k| Some(0.2 + step * k as f64)).collect();
+        let trees = dbh
+            .iter()
+            .map(|d| {
+                let h = schumacher(d.unwrap());
+                measured(h + over, Some(h), true)
+            })
+            .collect();
+        (dbh, trees)
+    }
+
     #[test]
     fn a_lower_bound_more_slender_than_trees_stand_takes_the_curve() {
         // Ten tops in sight on the curve; two hidden ones 1.9 m above it: a 15 cm tree (16.0 m,
         // 107 × its DBH: a neighbour's top over it) and a 30 cm one (78 ×, kept as a bound).
         let curve = schumacher;
-        let mut dbh: Vec<Option<f64>> = (0..10).map(|k| Some(0.2 + 0.03 * k as f64)).collect();
-        let mut trees: Vec<TreeHeight> = dbh
-            .iter()
-            .map(|d| {
-                let h = curve(d.unwrap());
-                measured(h + 0.2, Some(h), true)
-            })
-            .collect();
+        let (mut dbh, mut trees) = reliable_on_curve(10, 0.03, 0.2);
         for d in [0.15, 0.3] {
             let h = curve(d) + 1.9;
             dbh.push(Some(d));
@@ -1086,14 +1093,7 @@ mod tests {
     fn a_few_trees_curve_lifts_a_lower_bound_and_overrules_nothing_else() {
         // Six reliable trees: too few to judge measurements by, enough to beat a lower bound.
         let curve = schumacher;
-        let mut dbh: Vec<Option<f64>> = (0..6).map(|k| Some(0.2 + 0.05 * k as f64)).collect();
-        let mut trees: Vec<TreeHeight> = dbh
-            .iter()
-            .map(|d| {
-                let h = curve(d.unwrap());
-                measured(h + 0.3, Some(h), true)
-            })
-            .collect();
+        let (mut dbh, mut trees) = reliable_on_curve(6, 0.05, 0.3);
         // Under a neighbour's crown, its own cut off at 6 m: a lower bound, the curve above it.
         dbh.push(Some(0.45));
         trees.push(measured(6.0, None, false));
