@@ -1,6 +1,7 @@
 //! Tree heights by crown segmentation: vegetation points are voxelised; voxels holding stem
 //! points seed their tree, and so do the occupied voxels up the stem's axis above the fitted
-//! curve (the stem as it enters the crown); every other voxel joins the tree it is nearest to
+//! curve (the stem as it enters the crown) and those just under the stem's own treetop of the
+//! canopy height model (its crown seen from above); every other voxel joins the tree it is nearest to
 //! along the graph of voxels (multi-source Dijkstra over neighbours up to two voxels apart, a
 //! jump over an empty voxel costing extra, so occlusion gaps are bridged; optionally a step
 //! away from the tree's own axis costs extra, so that a crown reached through touching
@@ -147,6 +148,7 @@ pub fn segment(
     origin: [f64; 2],
     voxel: f64,
     outward_cost: f64,
+    top_seeds: &[(usize, [f64; 3])],
 ) -> Heights {
     let n_trees = axes.len();
     let n = cloud.len();
@@ -224,6 +226,35 @@ pub fn segment(
             kz += 1;
         }
         tracing::debug!(tree = t + 1, last_seed, "axis seeds up to");
+    }
+    // A stem's own treetop seeds its crown from above, so that a neighbour's crown grown up
+    // the stem's axis does not take it: the occupied voxels within TOP_SEED_RADIUS of the top
+    // and down to TOP_SEED_DEPTH below it.
+    for &(t, [x, y, h]) in top_seeds {
+        let k = (TOP_SEED_RADIUS / voxel).ceil() as i32;
+        let (cx, cy) = ((x / voxel).floor() as i32, (y / voxel).floor() as i32);
+        let (z0, z1) = (
+            ((h - TOP_SEED_DEPTH) / voxel).floor() as i32,
+            (h / voxel).floor() as i32,
+        );
+        for dx in -k..=k {
+            for dy in -k..=k {
+                let (vx, vy) = (
+                    (cx + dx) as f64 * voxel + 0.5 * voxel,
+                    (cy + dy) as f64 * voxel + 0.5 * voxel,
+                );
+                if (vx - x).hypot(vy - y) > TOP_SEED_RADIUS + 0.5 * voxel {
+                    continue;
+                }
+                for kz in z0..=z1 {
+                    if let Some(v) = map.get([cx + dx, cy + dy, kz]) {
+                        if seed[v as usize] == 0 {
+                            seed[v as usize] = t as u32 + 1;
+                        }
+                    }
+                }
+            }
+        }
     }
     let mut dist = vec![f32::INFINITY; keys.len()];
     let mut label = vec![0u32; keys.len()];
@@ -343,6 +374,68 @@ pub fn segment(
     Heights { trees, point_tree }
 }
 
+/// How far around (m) and how deep below (m) a stem's own treetop seeds its crown in the
+/// voxel graph. Grown from its stem alone, a crown under a broader, taller one it
+/// interpenetrates climbs into that crown's top. Simulated MLS plots (rotating head), seeds
+/// 11–15: height RMSE 0.57 / 0.92 / 0.76 / 0.98 / 0.68 m → 0.57 / 0.86 / 0.76 / 0.96 / 0.64
+/// (1 m around: 0.85 and 0.76 on seeds 12–13; 1 m around and 2 m deep: 0.85 and 0.87);
+/// single-scan TLS seeds 11–22 mean 1.53 → 1.52 m (seed 11 1.16 → 1.40, 12 1.74 → 1.56, 18
+/// 1.52 → 1.34: the stand curve's rows change); 800 stems/ha, seeds 11–14, 2.38 / 1.68 /
+/// 2.00 / 2.59 → 2.28 / 1.59 / 1.91 / 2.46 m; ULS unchanged.
+const TOP_SEED_RADIUS: f64 = 0.5;
+const TOP_SEED_DEPTH: f64 = 1.0;
+
+/// The vegetation's canopy height model and its treetops, each given to a stem
+/// ([`treetops_of_stems`]).
+pub struct StemTreetops {
+    /// Highest return over 2 m a 0.5 m cell, local frame.
+    pub chm: Raster,
+    tops: Vec<crate::canopy::Top>,
+    /// Per stem: its own treetop.
+    own: Vec<Option<usize>>,
+    /// Per treetop: some stem's crown's (its own or a lesser maximum of it).
+    taken: Vec<bool>,
+}
+
+impl StemTreetops {
+    /// `None` when no point stands 2 m above the ground.
+    pub fn find(
+        cloud: &PointCloud,
+        hag: &[f64],
+        ground: &[bool],
+        axes: &[Axis],
+        origin: [f64; 2],
+    ) -> Option<StemTreetops> {
+        let point = |i: usize| {
+            (!ground[i] && hag[i] > 2.0).then(|| [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]])
+        };
+        let chm = crate::canopy::chm_p2r(cloud.len(), point, 0.5)?;
+        let w = crate::canopy::Window::Linear {
+            a: 1.0,
+            b: 0.1,
+            min: 2.0,
+            max: 6.0,
+        };
+        let tops = crate::canopy::local_maxima(&chm, &w, 2.0);
+        let (own, taken) = treetops_of_stems(&tops, axes);
+        Some(StemTreetops {
+            chm,
+            tops,
+            own,
+            taken,
+        })
+    }
+
+    /// Each stem's own treetop (stem index; local x, y and height), to seed its crown.
+    pub fn seeds(&self) -> Vec<(usize, [f64; 3])> {
+        self.own
+            .iter()
+            .enumerate()
+            .filter_map(|(k, ti)| ti.map(|ti| (k, [self.tops[ti].x, self.tops[ti].y, self.tops[ti].h])))
+            .collect()
+    }
+}
+
 /// How far (m) a treetop at height `h` may stand from its stem's axis, extended with the
 /// fitted lean: 1 m for the crown's own asymmetry plus 4 % of the height (2.3°) for the
 /// lean's error. On simulated MLS plots (seeds 11–15) every stem's own top stood within
@@ -391,30 +484,11 @@ fn treetops_of_stems(tops: &[crate::canopy::Top], axes: &[Axis]) -> (Vec<Option<
 /// between a stem and its own top; the CHM still sees the top, and the axis says whose it is.
 /// A stem left without a treetop is then asked whether its crown's top is its own apex: the
 /// highest return within [`APEX_RADIUS`], and no other stem's treetop. The treetop window (2–6 m
-/// wide) misses a tree whose apex stands close to a taller crown's flank. Returns the CHM
-/// (highest return over 2 m a 0.5 m cell, local frame), `None` when no point stands that high.
-pub fn heights_from_treetops(
-    cloud: &PointCloud,
-    hag: &[f64],
-    ground: &[bool],
-    axes: &[Axis],
-    origin: [f64; 2],
-    heights: &mut Heights,
-) -> Option<Raster> {
-    let point = |i: usize| {
-        (!ground[i] && hag[i] > 2.0).then(|| [cloud.x[i] - origin[0], cloud.y[i] - origin[1], hag[i]])
-    };
-    let chm = crate::canopy::chm_p2r(cloud.len(), point, 0.5)?;
-    let w = crate::canopy::Window::Linear {
-        a: 1.0,
-        b: 0.1,
-        min: 2.0,
-        max: 6.0,
-    };
-    let tops = crate::canopy::local_maxima(&chm, &w, 2.0);
-    let (own, top_done) = treetops_of_stems(&tops, axes);
-    for (t, ti) in heights.trees.iter_mut().zip(own) {
-        if let Some(ti) = ti {
+/// wide) misses a tree whose apex stands close to a taller crown's flank.
+pub fn heights_from_treetops(found: &StemTreetops, heights: &mut Heights) {
+    let (chm, tops) = (&found.chm, &found.tops);
+    for (t, ti) in heights.trees.iter_mut().zip(&found.own) {
+        if let Some(ti) = *ti {
             t.from_top = Some(tops[ti].h);
             t.height = Some(tops[ti].h);
             t.top_seen = true;
@@ -422,7 +496,7 @@ pub fn heights_from_treetops(
     }
     let taken: Vec<(usize, usize)> = tops
         .iter()
-        .zip(&top_done)
+        .zip(&found.taken)
         .filter(|(_, d)| **d)
         .filter_map(|(t, _)| chm.cell_of(t.x, t.y))
         .collect();
@@ -446,7 +520,6 @@ pub fn heights_from_treetops(
         // The CHM holds f32 heights.
         t.crown_apex = (highest.0 as f64) <= h + 0.01 && !taken.contains(&highest.1);
     }
-    Some(chm)
 }
 
 /// How far (m) around a crown's top no return may stand higher for it to be the tree's apex.
@@ -1232,6 +1305,54 @@ mod tests {
         pts
     }
 
+    /// A horizontal ring of points 10 cm apart (at least 8), each with stem label `id`.
+    fn ring_of_points(pts: &mut Vec<[f64; 3]>, stem_of: &mut Vec<u32>, c: [f64; 3], r: f64, id: u32) {
+        let n = ((std::f64::consts::TAU * r / 0.1).ceil() as usize).max(8);
+        for j in 0..n {
+            let a = j as f64 * std::f64::consts::TAU / n as f64;
+            pts.push([c[0] + r * a.cos(), c[1] + r * a.sin(), c[2]]);
+            stem_of.push(id);
+        }
+    }
+
+    /// A stem of radius 0.15 m at x0 seen from the ground up to `seen`, labelled `id` at
+    /// 1.0–1.6 m.
+    fn stem_rings(pts: &mut Vec<[f64; 3]>, stem_of: &mut Vec<u32>, x0: f64, seen: f64, id: u32) {
+        for k in 0..=(seen * 10.0) as usize {
+            let z = 0.1 * k as f64;
+            let label = if (1.0..=1.6).contains(&z) { id } else { 0 };
+            ring_of_points(pts, stem_of, [x0, 0.0, z], 0.15, label);
+        }
+    }
+
+    /// Each tree's crown top by the voxel graph (0.25 m voxels), heights above ground = z.
+    fn crown_tops(
+        pts: &[[f64; 3]],
+        stem_of: &[u32],
+        axes: &[Axis],
+        cost: f64,
+        seeds: &[(usize, [f64; 3])],
+    ) -> Vec<f64> {
+        let cloud = PointCloud::from_xyz(pts);
+        let hag: Vec<f64> = pts.iter().map(|p| p[2]).collect();
+        let ground = vec![false; pts.len()];
+        segment(
+            &cloud,
+            &hag,
+            &ground,
+            stem_of,
+            axes,
+            [0.0, 0.0],
+            0.25,
+            cost,
+            seeds,
+        )
+        .trees
+        .iter()
+        .map(|t| t.from_crown.unwrap())
+        .collect()
+    }
+
     /// A 10 m crown (a cone shell) whose apex stands 2.6 m from a 14 m tree's axis, where the
     /// taller crown's flank touches it 1.7 m below the apex. The taller stem is seen up to
     /// 12 m, the shorter one only to its crown's base at 5 m (hidden inside its crown above):
@@ -1242,48 +1363,64 @@ mod tests {
     fn an_outward_cost_keeps_a_crown_with_the_stem_beneath_it() {
         let axes = [axis(0.0), axis(2.6)];
         let (mut pts, mut stem_of) = (Vec::new(), Vec::new());
-        let mut ring = |pts: &mut Vec<[f64; 3]>, c: [f64; 3], r: f64, id: u32| {
-            let n = ((std::f64::consts::TAU * r / 0.1).ceil() as usize).max(8);
-            for j in 0..n {
-                let a = j as f64 * std::f64::consts::TAU / n as f64;
-                pts.push([c[0] + r * a.cos(), c[1] + r * a.sin(), c[2]]);
-                stem_of.push(id);
-            }
-        };
         // (stem, axis x, stem seen up to, apex, crown depth)
         for (t, x0, seen, apex, depth) in [(1u32, 0.0, 12.0, 14.0, 6.0), (2, 2.6, 5.0, 10.0, 5.0)] {
-            for k in 0..=(seen * 10.0) as usize {
-                let z = 0.1 * k as f64;
-                ring(
-                    &mut pts,
-                    [x0, 0.0, z],
-                    0.15,
-                    if (1.0..=1.6).contains(&z) { t } else { 0 },
-                );
-            }
+            stem_rings(&mut pts, &mut stem_of, x0, seen, t);
             for k in 0..=(depth * 10.0) as usize {
                 let d = 0.1 * k as f64;
-                ring(&mut pts, [x0, 0.0, apex - d], 0.35 * d, 0);
+                ring_of_points(&mut pts, &mut stem_of, [x0, 0.0, apex - d], 0.35 * d, 0);
             }
             // A whorl of branches at the crown's base, as rings out to the shell.
             for k in 2..=(3.5 * depth) as usize {
-                ring(&mut pts, [x0, 0.0, apex - depth], 0.1 * k as f64, 0);
+                ring_of_points(&mut pts, &mut stem_of, [x0, 0.0, apex - depth], 0.1 * k as f64, 0);
             }
         }
-        let cloud = PointCloud::from_xyz(&pts);
-        let hag: Vec<f64> = pts.iter().map(|p| p[2]).collect();
-        let ground = vec![false; pts.len()];
-        let height = |cost: f64, t: usize| {
-            segment(&cloud, &hag, &ground, &stem_of, &axes, [0.0, 0.0], 0.25, cost).trees[t]
-                .from_crown
-                .unwrap()
-        };
+        let height = |cost: f64, t: usize| crown_tops(&pts, &stem_of, &axes, cost, &[])[t];
         let plain = height(0.0, 1);
         assert!(plain < 9.6, "the plain graph left the short tree {plain} m");
         for (t, apex) in [(0, 14.0), (1, 10.0)] {
             let h = height(3.0, t);
             assert!((h - apex).abs() < 0.3, "tree {t}: {h} m, not {apex}");
         }
+    }
+
+    /// A conifer of 16 m whose top stands inside the broad crown of a 20 m neighbour 4 m away
+    /// (nested ellipsoid shells, the outer 10 m across, from 12 to 20 m; its stem seen up to
+    /// 12 m). Grown from the stems alone, the conifer's crown climbs through the shells and
+    /// takes the neighbour's top 2 m; seeded from the neighbour's own treetop too, the
+    /// neighbour keeps its apex.
+    #[test]
+    fn a_treetop_seeds_its_crown_from_above() {
+        let axes = [axis(0.0), axis(4.0)];
+        let (mut pts, mut stem_of) = (Vec::new(), Vec::new());
+        for (t, x0, seen) in [(1u32, 0.0, 12.0), (2, 4.0, 10.0)] {
+            stem_rings(&mut pts, &mut stem_of, x0, seen, t);
+        }
+        for scale in [1.0, 0.75, 0.5] {
+            for k in 0..=(80.0 * scale) as usize {
+                let z = 16.0 - 4.0 * scale + 0.1 * k as f64;
+                let r = 5.0 * scale * (1.0 - ((z - 16.0) / (4.0 * scale)).powi(2)).max(0.0).sqrt();
+                ring_of_points(&mut pts, &mut stem_of, [0.0, 0.0, z], r.max(0.05), 0);
+            }
+        }
+        for k in 0..=60 {
+            let z = 10.0 + 0.1 * k as f64;
+            ring_of_points(
+                &mut pts,
+                &mut stem_of,
+                [4.0, 0.0, z],
+                (0.5 * (16.0 - z)).max(0.05),
+                0,
+            );
+        }
+        let crown = |seeds: &[(usize, [f64; 3])]| crown_tops(&pts, &stem_of, &axes, 3.0, seeds);
+        let plain = crown(&[]);
+        let seeded = crown(&[(0, [0.0, 0.0, 20.0])]);
+        assert!(plain[0] < 19.0, "the stems alone: {plain:?}");
+        assert!(
+            (seeded[0] - 20.0).abs() < 0.1,
+            "seeded from its treetop: {seeded:?}"
+        );
     }
 
     #[test]
@@ -1332,7 +1469,8 @@ mod tests {
             trees: vec![TreeHeight::default(); 2],
             point_tree: Vec::new(),
         };
-        heights_from_treetops(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0], &mut h);
+        let found = StemTreetops::find(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0]).unwrap();
+        heights_from_treetops(&found, &mut h);
         let first = h.trees[0].from_top.expect("the first stem's top");
         assert!((first - 25.0).abs() < 0.01, "{first}");
         assert_eq!(h.trees[1].from_top, None, "{:?}", h.trees[1]);
@@ -1371,7 +1509,8 @@ mod tests {
             ],
             point_tree: Vec::new(),
         };
-        heights_from_treetops(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0], &mut h);
+        let found = StemTreetops::find(&cloud, &hag, &vec![false; pts.len()], &axes, [0.0, 0.0]).unwrap();
+        heights_from_treetops(&found, &mut h);
         assert_eq!(h.trees[0].from_top, None, "{:?}", h.trees[0]);
         assert!(h.trees[0].crown_apex, "{:?}", h.trees[0]);
         assert!(
@@ -1416,15 +1555,16 @@ mod tests {
             ],
             point_tree: Vec::new(),
         };
-        let chm = heights_from_treetops(
+        let found = StemTreetops::find(
             &cloud,
             &hag,
             &vec![false; pts.len()],
             &[axis(0.25, 0.25), axis(corner[0], corner[1])],
             [0.0, 0.0],
-            &mut h,
         )
         .expect("a canopy model");
+        heights_from_treetops(&found, &mut h);
+        let chm = &found.chm;
         assert_eq!(chm.cell_of(corner[0], corner[1]), Some((chm.nx - 1, chm.ny - 1)));
         // Higher returns stand within a metre: not the second tree's apex.
         assert!(!h.trees[1].crown_apex, "{:?}", h.trees[1]);

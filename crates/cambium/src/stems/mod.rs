@@ -866,6 +866,8 @@ pub fn inventory_over(
         }
     }
     let axes: Vec<height::Axis> = stems.iter().map(axis_of).collect();
+    let treetops = height::StemTreetops::find(cloud, &hag, &ground, &axes, origin);
+    let top_seeds = treetops.as_ref().map(|t| t.seeds()).unwrap_or_default();
     let mut heights = height::segment(
         cloud,
         &hag,
@@ -875,8 +877,12 @@ pub fn inventory_over(
         origin,
         p.height_voxel,
         p.crown_outward_cost,
+        &top_seeds,
     );
-    let chm = height::heights_from_treetops(cloud, &hag, &ground, &axes, origin, &mut heights);
+    if let Some(t) = &treetops {
+        height::heights_from_treetops(t, &mut heights);
+    }
+    let chm = treetops.map(|t| t.chm);
     let dbhs: Vec<Option<f64>> = stems.iter().map(|s| s.dbh).collect();
     let views = (!scanners.is_empty()).then(|| visibility::Viewpoints::build(cloud, &scanners));
     let estimated = (p.trajectory.is_none() && p.estimate_trajectory && p.platform == Platform::Mls)
