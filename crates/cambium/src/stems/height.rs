@@ -136,6 +136,40 @@ impl<'a> VoxelIndex<'a> {
     }
 }
 
+/// Seeds with `label` the occupied voxels of layer `kz` whose centres lie within `radius` of
+/// `(x, y)` (voxels already seeded keep their tree); whether any occupied voxel lies there.
+fn seed_disc(
+    map: &VoxelIndex,
+    seed: &mut [u32],
+    voxel: f64,
+    (x, y): (f64, f64),
+    radius: f64,
+    kz: i32,
+    label: u32,
+) -> bool {
+    let k = (radius / voxel).ceil() as i32 + 1;
+    let (cx, cy) = ((x / voxel).floor() as i32, (y / voxel).floor() as i32);
+    let mut found = false;
+    for dx in -k..=k {
+        for dy in -k..=k {
+            let Some(v) = map.get([cx + dx, cy + dy, kz]) else {
+                continue;
+            };
+            let (vx, vy) = (
+                (cx + dx) as f64 * voxel + 0.5 * voxel,
+                (cy + dy) as f64 * voxel + 0.5 * voxel,
+            );
+            if (vx - x).hypot(vy - y) <= radius {
+                found = true;
+                if seed[v as usize] == 0 {
+                    seed[v as usize] = label;
+                }
+            }
+        }
+    }
+    found
+}
+
 /// Crown segmentation of the vegetation into the stems' trees (module doc); `outward_cost`
 /// is the extra cost, per metre, of a graph step away from the axis of the tree being grown
 /// (0: plain geodesic distance).
@@ -194,31 +228,20 @@ pub fn segment(
     // of more than 3 m. (A 1 m gap, meant to stop a covered tree's seeds short of the crown
     // above it, did not help: simulated MLS plots, seeds 11–15, height RMSE 0.90 → 0.91 m.)
     for (t, a) in axes.iter().enumerate() {
-        let reach = ((a.r + 0.5 * voxel) / voxel).ceil() as i32;
         let mut gap = 0.0;
         let mut last_seed = 0.0;
         let mut kz = (3.0 / voxel).floor() as i32;
         while gap <= 3.0 && kz < 2000 {
             let h = (kz as f64 + 0.5) * voxel;
-            let (ax, ay) = a.at(h);
-            let (cx, cy) = ((ax / voxel).floor() as i32, (ay / voxel).floor() as i32);
-            let mut found = false;
-            for dx in -reach..=reach {
-                for dy in -reach..=reach {
-                    if let Some(v) = map.get([cx + dx, cy + dy, kz]) {
-                        let (vx, vy) = (
-                            (cx + dx) as f64 * voxel + 0.5 * voxel,
-                            (cy + dy) as f64 * voxel + 0.5 * voxel,
-                        );
-                        if (vx - ax).hypot(vy - ay) <= a.r + 0.75 * voxel {
-                            found = true;
-                            if seed[v as usize] == 0 {
-                                seed[v as usize] = t as u32 + 1;
-                            }
-                        }
-                    }
-                }
-            }
+            let found = seed_disc(
+                &map,
+                &mut seed,
+                voxel,
+                a.at(h),
+                a.r + 0.75 * voxel,
+                kz,
+                t as u32 + 1,
+            );
             gap = if found { 0.0 } else { gap + voxel };
             if found {
                 last_seed = h;
@@ -231,29 +254,9 @@ pub fn segment(
     // the stem's axis does not take it: the occupied voxels within TOP_SEED_RADIUS of the top
     // and down to TOP_SEED_DEPTH below it.
     for &(t, [x, y, h]) in top_seeds {
-        let k = (TOP_SEED_RADIUS / voxel).ceil() as i32;
-        let (cx, cy) = ((x / voxel).floor() as i32, (y / voxel).floor() as i32);
-        let (z0, z1) = (
-            ((h - TOP_SEED_DEPTH) / voxel).floor() as i32,
-            (h / voxel).floor() as i32,
-        );
-        for dx in -k..=k {
-            for dy in -k..=k {
-                let (vx, vy) = (
-                    (cx + dx) as f64 * voxel + 0.5 * voxel,
-                    (cy + dy) as f64 * voxel + 0.5 * voxel,
-                );
-                if (vx - x).hypot(vy - y) > TOP_SEED_RADIUS + 0.5 * voxel {
-                    continue;
-                }
-                for kz in z0..=z1 {
-                    if let Some(v) = map.get([cx + dx, cy + dy, kz]) {
-                        if seed[v as usize] == 0 {
-                            seed[v as usize] = t as u32 + 1;
-                        }
-                    }
-                }
-            }
+        let radius = TOP_SEED_RADIUS + 0.5 * voxel;
+        for kz in ((h - TOP_SEED_DEPTH) / voxel).floor() as i32..=(h / voxel).floor() as i32 {
+            seed_disc(&map, &mut seed, voxel, (x, y), radius, kz, t as u32 + 1);
         }
     }
     let mut dist = vec![f32::INFINITY; keys.len()];
