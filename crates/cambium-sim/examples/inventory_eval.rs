@@ -1,6 +1,6 @@
 //! The stem inventory on simulated TLS/MLS plots against the simulator's truth, tree by tree.
 //! `cargo run --release -p cambium-sim --example inventory_eval [SEED] [tls|mls|uls]`
-//! (env RUST_LOG: the library's log on stderr, e.g. cambium=debug; STEP: TLS angular step, degrees; SCANS: 1, 4 (corners of the plot's middle square) or 5 (and its centre) TLS positions; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; INTENSITY=1: slice fits weighted by intensity; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean and crown; GROUND=1: the terrain under each tree against the truth; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m); PROFILE=1: each matched tree's crown segment by metre of height (points, the tree's own, and how far their centre stands from its stem and from the nearest other) and which true trees own the segment's points above its top; TRAJ=0: MLS without its trajectory (by default the SLAM estimate is given, as the simulator writes it beside the cloud), TRAJ=2: the walk estimated from the points' times instead; ALLDET=1: every detected tree, inside the plot or not, against the nearest true stem (the stand curve's rows include trees outside the scored plot).
+//! (env RUST_LOG: the library's log on stderr, e.g. cambium=debug; STEP: TLS angular step, degrees; SCANS: 1, 4 (corners of the plot's middle square) or 5 (and its centre) TLS positions; DRIFT, HEADING_DRIFT, NOISE: MLS pose drift (m, deg) and range noise (m); PASS_GAP: s, 0 for one circle per slice; PASS_MAX: longest pass, s, 0 for no limit; OVAL_ARC: least arc coverage for an oval slice fit, 0 for circles only; TILT, HEAD: MLS spin-axis tilt (deg) and head turns/s; DUMP=x,y: the points near x,y as CSV on stderr; DENSITY: stems/ha; PLOT: plot side, m; CROWN_K: crown extinction, 1/m; PULSES: ULS pulses/m²; OX, OY, OZ: the cloud's origin; TRUE_SCANNER=1: the TLS scan position from the simulator instead of the stems' lit sides; NO_SCANNER=1: none, the crowns' shapes decide which tops were seen; INTENSITY=1: slice fits weighted by intensity; SE=1: each tree's DBH standard error and quality; SHAPE=1: each tree's kind, ellipticity, lean, crown and its section's long axis; ELLMAX: the stems' largest a/b (the simulator's 1.12; 1 for round stems); GROUND=1: the terrain under each tree against the truth; ORACLE=1: on stderr, the height RMSE a perfect crown segmentation would give (each tree's highest point by the simulator's labels) and which segments took each tree's top 2 m); PROFILE=1: each matched tree's crown segment by metre of height (points, the tree's own, and how far their centre stands from its stem and from the nearest other) and which true trees own the segment's points above its top; TRAJ=0: MLS without its trajectory (by default the SLAM estimate is given, as the simulator writes it beside the cloud), TRAJ=2: the walk estimated from the points' times instead; ALLDET=1: every detected tree, inside the plot or not, against the nearest true stem (the stand curve's rows include trees outside the scored plot).
 
 use cambium::eval::{evaluate, EvalParams};
 use cambium::io::table::TreeRow;
@@ -40,6 +40,7 @@ fn main() {
         buffer_m: 5.0,
         density_per_ha: env("DENSITY", 400.0),
         crown_k: env("CROWN_K", ForestParams::default().crown_k),
+        ellipticity_max: env("ELLMAX", ForestParams::default().ellipticity_max),
         ..ForestParams::default()
     };
     let g = forest::generate(&p, seed);
@@ -247,8 +248,8 @@ fn main() {
         }
         if std::env::var("SHAPE").is_ok() {
             println!(
-                "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m crown radius {:.1} m",
-                t.kind, t.ellipticity, t.lean_deg, t.crown_base_m, t.crown_radius_m
+                "      kind {:?} ellipticity {:.3} lean {:.1}° crown base {:.1} m crown radius {:.1} m long axis {:.1}°",
+                t.kind, t.ellipticity, t.lean_deg, t.crown_base_m, t.crown_radius_m, t.long_axis_deg
             );
         }
     }

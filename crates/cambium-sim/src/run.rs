@@ -241,6 +241,7 @@ pub fn simulate(
                             lean_deg: 0.0,
                             lean_azimuth_deg: 0.0,
                             ellipticity: 1.0,
+                            long_axis_deg: 0.0,
                             crown_radius_m: 0.0,
                             crown_base_m: p.trunk_height_m,
                             kind: crate::trees::Kind::Broadleaf,

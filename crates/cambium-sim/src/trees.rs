@@ -67,6 +67,9 @@ pub struct TreeTruth {
     pub lean_deg: f64,
     pub lean_azimuth_deg: f64,
     pub ellipticity: f64,
+    /// Direction of the stem section's long axis, degrees counterclockwise from +x (in the
+    /// plane across the stem; for a leaning stem, projected on the horizontal).
+    pub long_axis_deg: f64,
     pub crown_radius_m: f64,
     pub crown_base_m: f64,
     pub kind: Kind,
@@ -236,6 +239,12 @@ pub fn build(spec: &TreeSpec, terrain: &Terrain, rng: &mut impl Rng) -> (Vec<Sol
         lean_deg: spec.lean_deg,
         lean_azimuth_deg: spec.lean_azimuth_deg,
         ellipticity: e,
+        long_axis_deg: {
+            let (bu, bv) = basis(w);
+            let (s, c) = psi.sin_cos();
+            let u = add(scale(bu, c), scale(bv, s));
+            u[1].atan2(u[0]).to_degrees()
+        },
         crown_radius_m: if spec.kind == Kind::Pole {
             0.0
         } else {
