@@ -52,6 +52,9 @@ struct Slice {
     d: f64,
     /// `d` is a silhouette's width, not a circle's.
     calliper: bool,
+    /// What turns a calliper's width into the tape diameter, from the stem's fitted shape and
+    /// the line of sight ([`width_to_tape`]); 1 for a circle's diameter or a tape's.
+    shape_factor: f64,
     rmse: f64,
     arc: f64,
     csd: f64,
@@ -224,9 +227,10 @@ pub fn stem_curve(
                 .then(|| caliper_diameter(&pts, [circle.x, circle.y], circle.r))
                 .flatten();
             // Only the last axis pass's slices are kept: the ellipses are fitted there alone,
-            // once the stem's slices are known.
+            // once the stem's slices are known. A calliper's slice takes part too: its arc
+            // shows the stem's shape, which says how its width differs from the tape.
             let d = calliper.unwrap_or(2.0 * circle.r);
-            let section = (pass == 2 && calliper.is_none()).then_some((pts, circle));
+            let section = (pass == 2).then_some((pts, circle));
             // Back to the plane: the centre's offset along u and v.
             let cx = ax + circle.x * u[0] + circle.y * v[0];
             let cy = ay + circle.x * u[1] + circle.y * v[1];
@@ -237,6 +241,7 @@ pub fn stem_curve(
                 r: circle.r,
                 d,
                 calliper: calliper.is_some(),
+                shape_factor: 1.0,
                 rmse: circle.rmse,
                 arc: circle.arc_coverage,
                 csd: circle.circular_sd,
@@ -311,14 +316,14 @@ pub fn stem_curve(
         slices.iter().collect()
     };
     let hs: Vec<f64> = use_slices.iter().map(|s| s.h - 1.3).collect();
-    let ds: Vec<f64> = use_slices.iter().map(|s| s.d).collect();
+    let ds: Vec<f64> = use_slices.iter().map(|s| s.d * s.shape_factor).collect();
     let (mut dbh, slope, se) = robust_line(&hs, &ds);
     // Stems taper slowly: a steep slope means the slices disagree, not a real taper.
     if !(-0.08..=0.02).contains(&slope) {
         let near: Vec<f64> = use_slices
             .iter()
             .filter(|s| (s.h - 1.3).abs() <= 0.4)
-            .map(|s| s.d)
+            .map(|s| s.d * s.shape_factor)
             .collect();
         dbh = if near.is_empty() {
             median(ds.clone())
@@ -368,7 +373,10 @@ pub fn stem_curve(
         circular_sd: Some(near13.csd),
         quality,
         note,
-        lowest_slice: (slices[0].h, median(slices.iter().take(3).map(|s| s.d).collect())),
+        lowest_slice: (
+            slices[0].h,
+            median(slices.iter().take(3).map(|s| s.d * s.shape_factor).collect()),
+        ),
     })
 }
 
@@ -499,8 +507,12 @@ fn set_section_diameters(
     p: &Inventory,
 ) {
     let (which, sections): (Vec<usize>, Vec<_>) = sections.into_iter().unzip();
-    for (k, d) in which.into_iter().zip(section_diameters(&sections, p)) {
-        slices[k].d = d;
+    let calliper: Vec<bool> = which.iter().map(|&k| slices[k].calliper).collect();
+    for (k, m) in which.into_iter().zip(section_diameters(&sections, &calliper, p)) {
+        match m {
+            SectionMeasure::Tape(d) => slices[k].d = d,
+            SectionMeasure::WidthToTape(f) => slices[k].shape_factor = f,
+        }
     }
 }
 
@@ -515,14 +527,53 @@ const MAX_PASSES: usize = 64;
 /// at its long axis' end from −6.2 to −4.0 cm.)
 const MAX_ELLIPSE_GAP: f64 = 0.2;
 
-/// The slices' diameters from their circles: the tape diameters of ellipses that share the
+/// What a slice's section says of its diameter ([`section_diameters`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum SectionMeasure {
+    /// A tape diameter (m): the circle's, or its ellipse's.
+    Tape(f64),
+    /// The factor that turns the slice's calliper width into the tape diameter.
+    WidthToTape(f64),
+}
+
+/// The most a calliper's width is corrected by the stem's fitted shape (a fraction): the
+/// widths of an ellipse of a/b = 1.15 lie within 7 % of its tape diameter; a larger factor
+/// means a bad fit, and the width is kept as read.
+const MAX_WIDTH_CORRECTION: f64 = 0.1;
+
+/// The slices' diameters from their sections: the tape diameters of ellipses that share the
 /// stem's shape ([`fit_ellipses_sharing_shape`], held by the stems' prior [`STEM_HARMONIC_SD`]),
 /// fitted to the points near the circles of the slices that wrap far enough round the stem
 /// (`Inventory::oval_min_arc`); a slice whose ellipse strays from its circle, or that wraps
 /// too little, keeps the circle's diameter. One slice's arc hardly shows the shape; the stem's
 /// slices together do, as a stem keeps its shape over the curve's metre or two.
-fn section_diameters(sections: &[(Vec<[f64; 2]>, Circle)], p: &Inventory) -> Vec<f64> {
-    let mut out: Vec<f64> = sections.iter().map(|(_, c)| 2.0 * c.r).collect();
+///
+/// A calliper's slice (`calliper[k]`, one line of sight) keeps its width and gets the factor
+/// from that width to the tape: its ellipse's perimeter over π against the ellipse's own width
+/// across the line of sight ([`width_to_tape`]). A silhouette's width lies between 2b and 2a
+/// and only averages to the tape over directions: a stem seen along its long axis reads short,
+/// across it long. On simulated single TLS scans DBH RMSE fell from 0.93 to 0.72 cm (seeds
+/// 11–17) and from 1.04 to 0.73 cm (18–22, not used in choosing), the mean bias rising from
+/// +0.03 to +0.16 cm: on seeds 11–16 the factors took 72 % of the true ones on stems seen
+/// along their long axis, but 24 % on stems seen across it (`long_axis_deg` in the
+/// simulator's truth). On clean half views of ellipses (a/b = 1.12, 2–3 mm of noise, 15–30
+/// cm radii) they take 90–98 % either way.
+fn section_diameters(
+    sections: &[(Vec<[f64; 2]>, Circle)],
+    calliper: &[bool],
+    p: &Inventory,
+) -> Vec<SectionMeasure> {
+    let mut out: Vec<SectionMeasure> = sections
+        .iter()
+        .zip(calliper)
+        .map(|((_, c), &cal)| {
+            if cal {
+                SectionMeasure::WidthToTape(1.0)
+            } else {
+                SectionMeasure::Tape(2.0 * c.r)
+            }
+        })
+        .collect();
     let Some(min_arc) = p.oval_min_arc else {
         return out;
     };
@@ -557,13 +608,33 @@ fn section_diameters(sections: &[(Vec<[f64; 2]>, Circle)], p: &Inventory) -> Vec
         })
         .collect();
     if let Ok(fit) = fit_ellipses_sharing_shape(&parts, Some(STEM_HARMONIC_SD)) {
-        for (&k, o) in wide.iter().zip(&fit.ellipses) {
-            if let Some(o) = o.filter(|o| accept(o, &sections[k].1)) {
-                out[k] = o.tape_diameter();
-            }
+        for ((&k, o), pts) in wide.iter().zip(&fit.ellipses).zip(&near) {
+            let Some(o) = o.filter(|o| accept(o, &sections[k].1)) else {
+                continue;
+            };
+            out[k] = if calliper[k] {
+                match width_to_tape(&o, pts) {
+                    Some(f) if (f - 1.0).abs() <= MAX_WIDTH_CORRECTION => SectionMeasure::WidthToTape(f),
+                    _ => continue,
+                }
+            } else {
+                SectionMeasure::Tape(o.tape_diameter())
+            };
         }
     }
     out
+}
+
+/// The tape diameter of ellipse `o` over its width across the line of sight, the line being
+/// the mean direction of the hits `pts` seen from its centre (a one-sided view faces the
+/// scanner); `None` when the hits have no mean direction.
+fn width_to_tape(o: &Ellipse, pts: &[[f64; 2]]) -> Option<f64> {
+    let (m, _) = crate::linalg::mean_direction(pts.iter().map(|q| [q[0] - o.x, q[1] - o.y]))?;
+    // Across the line of sight, in the ellipse's axes.
+    let (s, c) = o.angle.sin_cos();
+    let (along_a, along_b) = (-m[1] * c + m[0] * s, m[1] * s + m[0] * c);
+    let width = 2.0 * ((o.a * along_a).powi(2) + (o.b * along_b).powi(2)).sqrt();
+    (width > 0.0).then(|| o.tape_diameter() / width)
 }
 
 /// Prior spread of the passes' centres (m): SLAM drift and registration errors of a few cm.
@@ -950,6 +1021,7 @@ mod tests {
             r,
             d,
             calliper,
+            shape_factor: 1.0,
             rmse: 0.002,
             arc: 0.4,
             csd: 1.0,
@@ -1013,6 +1085,70 @@ mod tests {
         assert!(caliper_diameter(&cut, [0.0, 0.0], 0.15).is_none());
     }
 
+    /// The near half of an ellipse of semi-axes `a`, `b` (long axis at `rot`) seen from −y,
+    /// with 2 mm of radial noise: 20 sections and the silhouette's width across the view.
+    fn half_views(a: f64, b: f64, rot: f64, seed: u64) -> (Vec<(Vec<[f64; 2]>, Circle)>, f64) {
+        let mut rng = crate::rng::Stream::new(seed);
+        let (sr, cr) = rot.sin_cos();
+        let rim: Vec<[f64; 2]> = (0..2000)
+            .filter_map(|i| {
+                let t = i as f64 / 2000.0 * std::f64::consts::TAU;
+                let (x, y) = (a * t.cos(), b * t.sin());
+                let (nx, ny) = (t.cos() / a, t.sin() / b);
+                // Facing the scanner at −y: the outward normal points to it.
+                (sr * nx + cr * ny < 0.0).then_some([cr * x - sr * y, sr * x + cr * y])
+            })
+            .collect();
+        let width = rim.iter().map(|q| q[0]).fold(f64::MIN, f64::max)
+            - rim.iter().map(|q| q[0]).fold(f64::MAX, f64::min);
+        let sections = (0..20)
+            .map(|_| {
+                let pts: Vec<[f64; 2]> = rim
+                    .iter()
+                    .step_by(4)
+                    .map(|q| {
+                        let s = 1.0 + 0.002 * rng.normal() / q[0].hypot(q[1]);
+                        [q[0] * s, q[1] * s]
+                    })
+                    .collect();
+                let circle = fit_circle(&pts, &CircleFit::Geometric).unwrap();
+                (pts, circle)
+            })
+            .collect();
+        (sections, width)
+    }
+
+    #[test]
+    fn a_calliper_width_is_brought_to_the_tape_by_the_stem_shape() {
+        // a/b = 1.12: seen along its long axis the silhouette is 2b, 5.5 % under the tape;
+        // across it, 2a, 5.8 % over. The half arcs' shape takes most of either back.
+        let (a, b) = (0.1585, 0.1415);
+        let tape = crate::fit::ellipse_tape(a, b);
+        for (rot, short) in [(std::f64::consts::FRAC_PI_2, true), (0.0, false)] {
+            let (sections, width) = half_views(a, b, rot, 3);
+            assert_eq!(width < tape, short, "{width} vs tape {tape}");
+            assert!((width - tape).abs() > 0.05 * tape);
+            for m in section_diameters(&sections, &vec![true; sections.len()], &Inventory::tls()) {
+                let SectionMeasure::WidthToTape(f) = m else {
+                    panic!("a calliper's slice gets a factor, not {m:?}");
+                };
+                let d = width * f;
+                assert!(
+                    (d - tape).abs() < 0.35 * (width - tape).abs(),
+                    "{d} vs width {width}, tape {tape}"
+                );
+            }
+        }
+        // A round stem's width stays as read.
+        let (sections, width) = half_views(0.15, 0.15, 0.3, 4);
+        for m in section_diameters(&sections, &vec![true; sections.len()], &Inventory::tls()) {
+            let SectionMeasure::WidthToTape(f) = m else {
+                panic!("{m:?}");
+            };
+            assert!((f - 1.0).abs() < 0.01, "{f} (width {width})");
+        }
+    }
+
     #[test]
     fn ellipses_measure_a_stem_seen_at_the_end_of_its_long_axis() {
         // A stem of a/b 1.14 seen from +x, along its long axis: each slice's 120° arc has the
@@ -1038,7 +1174,13 @@ mod tests {
             .collect();
         let circles: Vec<f64> = sections.iter().map(|(_, c)| 2.0 * c.r).collect();
         assert!(circles.iter().all(|d| (tape - d) / d > 0.12), "{circles:?}");
-        let ds = section_diameters(&sections, &Inventory::tls());
+        let ds: Vec<f64> = section_diameters(&sections, &vec![false; sections.len()], &Inventory::tls())
+            .into_iter()
+            .map(|m| match m {
+                SectionMeasure::Tape(d) => d,
+                SectionMeasure::WidthToTape(_) => unreachable!("no calliper's slice"),
+            })
+            .collect();
         for (d, dc) in ds.iter().zip(&circles) {
             assert!(
                 (d - tape).abs() < 0.5 * (dc - tape).abs(),
