@@ -349,21 +349,12 @@ pub fn circle_through(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> Option<(f64, f64
 /// RANSAC; with weights, a candidate scores the weight of its inliers (less that of the points
 /// inside it), and the refits are weighted. Returns the circle and the inliers' indices.
 fn ransac(p: &[[f64; 2]], w: Option<&[f64]>, s: &Ransac) -> Result<((f64, f64, f64), Vec<usize>), FitError> {
-    // The vote loop runs iterations × points times: one copy for each case, so the unweighted
-    // fit does not look up a weight per point.
-    match w {
-        None => ransac_with(p, None, |_| 1.0, s),
-        Some(ws) => ransac_with(p, w, |i| ws[i], s),
-    }
-}
-
-fn ransac_with(
-    p: &[[f64; 2]],
-    w: Option<&[f64]>,
-    wt: impl Fn(usize) -> f64,
-    s: &Ransac,
-) -> Result<((f64, f64, f64), Vec<usize>), FitError> {
     let n = p.len();
+    // Coordinates and weights in columns: the vote below runs iterations × points times, and
+    // in columns it runs in SIMD lanes without a branch per point.
+    let xs: Vec<f64> = p.iter().map(|q| q[0]).collect();
+    let ys: Vec<f64> = p.iter().map(|q| q[1]).collect();
+    let ws: Vec<f64> = w.map_or_else(|| vec![1.0; n], <[f64]>::to_vec);
     let mut state = s.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
     let mut next = |k: usize| {
         // xorshift64*: a cheap deterministic stream.
@@ -384,27 +375,7 @@ fn ransac_with(
         if c.2 < s.min_r || c.2 > s.max_r {
             continue;
         }
-        let mut count = 0.0f64;
-        let mut interior = 0.0f64;
-        let mut err = 0.0;
-        // Squared bounds of the inlier annulus and of the interior disc: this loop runs
-        // iterations × points times, and a square root (let alone `hypot`) per point costs
-        // more than the rest of it together.
-        let inner = c.2 - 3.0 * s.threshold;
-        let inner2 = if inner > 0.0 { inner * inner } else { -1.0 };
-        let lo = (c.2 - s.threshold).max(0.0);
-        let (lo2, hi2) = (lo * lo, (c.2 + s.threshold) * (c.2 + s.threshold));
-        for (m, q) in p.iter().enumerate() {
-            let (dx, dy) = (q[0] - c.0, q[1] - c.1);
-            let d2 = dx * dx + dy * dy;
-            if d2 >= lo2 && d2 <= hi2 {
-                let e = d2.sqrt() - c.2;
-                count += wt(m);
-                err += e * e;
-            } else if d2 < inner2 {
-                interior += wt(m);
-            }
-        }
+        let (count, interior, err) = vote(&xs, &ys, &ws, c, s.threshold);
         let score = count - s.interior_penalty * interior;
         if best.is_none_or(|(_, bs, be)| score > bs || (score == bs && err < be)) {
             best = Some((c, score, err));
@@ -424,6 +395,167 @@ fn ransac_with(
         });
     }
     Ok(refit_inliers(p, w, c, s.threshold))
+}
+
+/// A candidate circle's vote: the weight of the points within `threshold` of it, the weight
+/// of those inside it (closer to the centre than r − 3 × threshold) and the inliers' summed
+/// squared residuals, summed in four lanes (points 0, 4, 8, … in the first). Without branches
+/// in AVX2 registers where the CPU has them: whether a point is an inlier is a coin toss the
+/// branch predictor loses.
+fn vote(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), threshold: f64) -> (f64, f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { vote_avx2(xs, ys, ws, c, threshold) };
+    }
+    vote_plain(xs, ys, ws, c, threshold)
+}
+
+/// [`vote_plain`] in AVX2 registers, its four lanes the plain loop's four sums, so the two
+/// give the same bits; chosen at run time so that the binary still runs on any x86-64. (The
+/// compiler does not vectorise the plain loop: it keeps the selects as branches.)
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn vote_avx2(
+    xs: &[f64],
+    ys: &[f64],
+    ws: &[f64],
+    c: (f64, f64, f64),
+    threshold: f64,
+) -> (f64, f64, f64) {
+    use std::arch::x86_64::*;
+    let b = VoteBounds::new(c.2, threshold);
+    let n = xs.len().min(ys.len()).min(ws.len());
+    let whole = n - n % 4;
+    let (cx, cy, r) = (_mm256_set1_pd(c.0), _mm256_set1_pd(c.1), _mm256_set1_pd(c.2));
+    let (lo2, hi2, inner2) = (
+        _mm256_set1_pd(b.lo2),
+        _mm256_set1_pd(b.hi2),
+        _mm256_set1_pd(b.inner2),
+    );
+    let (mut count, mut interior, mut err) = (_mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd());
+    let mut i = 0;
+    while i < whole {
+        // SAFETY: i + 4 <= whole <= the length of each slice.
+        let (x, y, w) = unsafe {
+            (
+                _mm256_loadu_pd(xs.as_ptr().add(i)),
+                _mm256_loadu_pd(ys.as_ptr().add(i)),
+                _mm256_loadu_pd(ws.as_ptr().add(i)),
+            )
+        };
+        let (dx, dy) = (_mm256_sub_pd(x, cx), _mm256_sub_pd(y, cy));
+        let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+        let inlier = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_GE_OQ>(d2, lo2),
+            _mm256_cmp_pd::<_CMP_LE_OQ>(d2, hi2),
+        );
+        let e = _mm256_sub_pd(_mm256_sqrt_pd(d2), r);
+        count = _mm256_add_pd(count, _mm256_and_pd(inlier, w));
+        err = _mm256_add_pd(err, _mm256_and_pd(inlier, _mm256_mul_pd(e, e)));
+        interior = _mm256_add_pd(
+            interior,
+            _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d2, inner2), w),
+        );
+        i += 4;
+    }
+    let lanes = |v: __m256d| {
+        let mut a = [0.0f64; 4];
+        // SAFETY: `a` holds four f64.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
+        a
+    };
+    let (mut count, mut interior, mut err) = (lanes(count), lanes(interior), lanes(err));
+    vote_tail(
+        xs,
+        ys,
+        ws,
+        c,
+        &b,
+        whole..n,
+        (&mut count[0], &mut interior[0], &mut err[0]),
+    );
+    let sum = |a: [f64; 4]| a.iter().sum::<f64>();
+    (sum(count), sum(interior), sum(err))
+}
+
+/// Squared bounds of a candidate's inlier annulus and of its interior disc (none when
+/// r − 3 × threshold ≤ 0).
+struct VoteBounds {
+    lo2: f64,
+    hi2: f64,
+    inner2: f64,
+}
+
+impl VoteBounds {
+    fn new(r: f64, threshold: f64) -> VoteBounds {
+        let inner = r - 3.0 * threshold;
+        let lo = (r - threshold).max(0.0);
+        VoteBounds {
+            lo2: lo * lo,
+            hi2: (r + threshold) * (r + threshold),
+            inner2: if inner > 0.0 { inner * inner } else { -1.0 },
+        }
+    }
+}
+
+/// The points past the last whole set of lanes, into the first lane's sums.
+fn vote_tail(
+    xs: &[f64],
+    ys: &[f64],
+    ws: &[f64],
+    c: (f64, f64, f64),
+    b: &VoteBounds,
+    range: std::ops::Range<usize>,
+    (count, interior, err): (&mut f64, &mut f64, &mut f64),
+) {
+    for m in range {
+        let (dx, dy) = (xs[m] - c.0, ys[m] - c.1);
+        let d2 = dx * dx + dy * dy;
+        if d2 >= b.lo2 && d2 <= b.hi2 {
+            let e = d2.sqrt() - c.2;
+            *count += ws[m];
+            *err += e * e;
+        } else if d2 < b.inner2 {
+            *interior += ws[m];
+        }
+    }
+}
+
+fn vote_plain(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), threshold: f64) -> (f64, f64, f64) {
+    const LANES: usize = 4;
+    let b = VoteBounds::new(c.2, threshold);
+    let n = xs.len().min(ys.len()).min(ws.len());
+    let whole = n - n % LANES;
+    let mut count = [0.0f64; LANES];
+    let mut interior = [0.0f64; LANES];
+    let mut err = [0.0f64; LANES];
+    for ((x, y), w) in xs[..whole]
+        .chunks_exact(LANES)
+        .zip(ys[..whole].chunks_exact(LANES))
+        .zip(ws[..whole].chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            let (dx, dy) = (x[l] - c.0, y[l] - c.1);
+            let d2 = dx * dx + dy * dy;
+            let inlier = (d2 >= b.lo2) & (d2 <= b.hi2);
+            let e = d2.sqrt() - c.2;
+            count[l] += if inlier { w[l] } else { 0.0 };
+            err[l] += if inlier { e * e } else { 0.0 };
+            interior[l] += if d2 < b.inner2 { w[l] } else { 0.0 };
+        }
+    }
+    vote_tail(
+        xs,
+        ys,
+        ws,
+        c,
+        &b,
+        whole..n,
+        (&mut count[0], &mut interior[0], &mut err[0]),
+    );
+    let sum = |a: [f64; LANES]| a.iter().sum::<f64>();
+    (sum(count), sum(interior), sum(err))
 }
 
 /// Refits on the inliers of `c`, re-selects the inliers of the refined circle once and refits
@@ -628,6 +760,25 @@ mod tests {
                 [cx + rr * a.cos(), cy + rr * a.sin()]
             })
             .collect()
+    }
+
+    #[test]
+    fn the_simd_vote_gives_the_plain_loops_bits() {
+        // Odd length (a tail past the lanes), outliers inside and outside, uneven weights.
+        let mut p = arc(3.0, -2.0, 0.2, 0.0, 3.0, 203, 0.02);
+        p.extend(arc(3.0, -2.0, 0.05, 0.0, 6.0, 17, 0.01));
+        let xs: Vec<f64> = p.iter().map(|q| q[0]).collect();
+        let ys: Vec<f64> = p.iter().map(|q| q[1]).collect();
+        let ws: Vec<f64> = (0..p.len()).map(|i| 0.05 + (i % 7) as f64 / 7.0).collect();
+        for c in [(3.0, -2.0, 0.2), (3.01, -1.99, 0.21), (2.9, -2.1, 0.02)] {
+            let plain = vote_plain(&xs, &ys, &ws, c, 0.015);
+            let fast = vote(&xs, &ys, &ws, c, 0.015);
+            assert_eq!(plain.0.to_bits(), fast.0.to_bits(), "{plain:?} {fast:?}");
+            assert_eq!(plain.1.to_bits(), fast.1.to_bits(), "{plain:?} {fast:?}");
+            assert_eq!(plain.2.to_bits(), fast.2.to_bits(), "{plain:?} {fast:?}");
+        }
+        let on_it = vote_plain(&xs, &ys, &ws, (3.0, -2.0, 0.2), 0.015);
+        assert!(on_it.0 > 0.0 && on_it.1 > 0.0 && on_it.2 > 0.0, "{on_it:?}");
     }
 
     #[test]
