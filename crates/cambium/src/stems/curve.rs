@@ -160,7 +160,8 @@ pub fn stem_curve(
             let h = hag[i];
             let (ax, ay) = axis.at(h);
             let (x, y) = (cloud.x[i] - origin[0], cloud.y[i] - origin[1]);
-            if (x - ax).hypot(y - ay) > rs {
+            // Squared: `hypot` guards against overflow at a cost this per-point loop feels.
+            if (x - ax) * (x - ax) + (y - ay) * (y - ay) > rs * rs {
                 continue;
             }
             let k = ((h - p.curve.0) / p.slice_step).round();
@@ -217,9 +218,7 @@ pub fn stem_curve(
             let inliers: Vec<usize> = idx
                 .iter()
                 .zip(&pts)
-                .filter(|(_, q)| {
-                    ((q[0] - circle.x).hypot(q[1] - circle.y) - circle.r).abs() <= p.fit_threshold
-                })
+                .filter(|(_, q)| (dist(q[0] - circle.x, q[1] - circle.y) - circle.r).abs() <= p.fit_threshold)
                 .map(|(&i, _)| i)
                 .collect();
             let calliper = p
@@ -588,7 +587,7 @@ fn section_diameters(
             let (pts, c) = &sections[k];
             let band = p.fit_threshold + 0.08 * c.r;
             pts.iter()
-                .filter(|q| ((q[0] - c.x).hypot(q[1] - c.y) - c.r).abs() <= band)
+                .filter(|q| (dist(q[0] - c.x, q[1] - c.y) - c.r).abs() <= band)
                 .copied()
                 .collect()
         })
@@ -669,6 +668,13 @@ fn silhouettes_astray(slices: &[Slice], tol: f64) -> Vec<bool> {
         .collect()
 }
 
+/// The length of (dx, dy): metres near a stem, where `f64::hypot`'s overflow guard buys nothing
+/// and costs several square roots' time in the per-point loops.
+#[inline]
+fn dist(dx: f64, dy: f64) -> f64 {
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// The stem's width across the line of sight of a one-sided view (a calliper reading), when the
 /// slice shows both edges of the silhouette; `None` otherwise.
 ///
@@ -683,7 +689,7 @@ fn caliper_diameter(pts: &[[f64; 2]], c: [f64; 2], r: f64) -> Option<f64> {
     let near: Vec<[f64; 2]> = pts
         .iter()
         .map(|q| [q[0] - c[0], q[1] - c[1]])
-        .filter(|q| (q[0].hypot(q[1]) - r).abs() <= band)
+        .filter(|q| (dist(q[0], q[1]) - r).abs() <= band)
         .collect();
     if near.len() < 10 {
         return None;

@@ -59,7 +59,7 @@ impl Counts {
             .flat_map(move |c| (r0..=r1).map(move |row| (c, row)))
             .filter_map(|k| self.cells.get(&k))
             .map(|&(n, sx, sy)| (n, [sx / n as f64, sy / n as f64]))
-            .filter(move |(_, p)| (p[0] - s[0]).hypot(p[1] - s[1]) <= r)
+            .filter(move |(_, p)| (p[0] - s[0]) * (p[0] - s[0]) + (p[1] - s[1]) * (p[1] - s[1]) <= r * r)
     }
 
     /// The plot's typical ground density (returns per m²): its median occupied 1 m cell.
