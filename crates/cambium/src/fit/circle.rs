@@ -403,30 +403,51 @@ fn ransac(p: &[[f64; 2]], w: Option<&[f64]>, s: &Ransac) -> Result<((f64, f64, f
 /// in AVX2 registers where the CPU has them: whether a point is an inlier is a coin toss the
 /// branch predictor loses.
 fn vote(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), threshold: f64) -> (f64, f64, f64) {
+    let b = VoteBounds::new(c.2, threshold);
+    let n = xs.len().min(ys.len()).min(ws.len());
+    let whole = n - n % LANES;
+    let (xs, ys, ws) = (&xs[..n], &ys[..n], &ws[..n]);
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    let sums = if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { vote_avx2(xs, ys, ws, c, threshold) };
+        unsafe { lanes_avx2(&xs[..whole], &ys[..whole], &ws[..whole], c, &b) }
+    } else {
+        lanes_plain(&xs[..whole], &ys[..whole], &ws[..whole], c, &b)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let sums = lanes_plain(&xs[..whole], &ys[..whole], &ws[..whole], c, &b);
+    let [mut count, mut interior, mut err] = sums;
+    // The points past the last whole set of lanes, into the first lane's sums.
+    for m in whole..n {
+        let (dx, dy) = (xs[m] - c.0, ys[m] - c.1);
+        let d2 = dx * dx + dy * dy;
+        if d2 >= b.lo2 && d2 <= b.hi2 {
+            let e = d2.sqrt() - c.2;
+            count[0] += ws[m];
+            err[0] += e * e;
+        } else if d2 < b.inner2 {
+            interior[0] += ws[m];
+        }
     }
-    vote_plain(xs, ys, ws, c, threshold)
+    let sum = |a: [f64; LANES]| a.iter().sum::<f64>();
+    (sum(count), sum(interior), sum(err))
 }
 
-/// [`vote_plain`] in AVX2 registers, its four lanes the plain loop's four sums, so the two
+/// Lanes of the vote's sums.
+const LANES: usize = 4;
+
+/// The vote's lane sums (count, interior, squared residuals) over points whose number is a
+/// multiple of [`LANES`]: point k goes to lane k mod 4.
+type LaneSums = [[f64; LANES]; 3];
+
+/// [`lanes_plain`] in AVX2 registers, its four lanes the plain loop's four sums, so the two
 /// give the same bits; chosen at run time so that the binary still runs on any x86-64. (The
 /// compiler does not vectorise the plain loop: it keeps the selects as branches.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn vote_avx2(
-    xs: &[f64],
-    ys: &[f64],
-    ws: &[f64],
-    c: (f64, f64, f64),
-    threshold: f64,
-) -> (f64, f64, f64) {
+unsafe fn lanes_avx2(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), b: &VoteBounds) -> LaneSums {
     use std::arch::x86_64::*;
-    let b = VoteBounds::new(c.2, threshold);
-    let n = xs.len().min(ys.len()).min(ws.len());
-    let whole = n - n % 4;
+    let n = xs.len().min(ys.len()).min(ws.len()) / LANES * LANES;
     let (cx, cy, r) = (_mm256_set1_pd(c.0), _mm256_set1_pd(c.1), _mm256_set1_pd(c.2));
     let (lo2, hi2, inner2) = (
         _mm256_set1_pd(b.lo2),
@@ -435,8 +456,8 @@ unsafe fn vote_avx2(
     );
     let (mut count, mut interior, mut err) = (_mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd());
     let mut i = 0;
-    while i < whole {
-        // SAFETY: i + 4 <= whole <= the length of each slice.
+    while i < n {
+        // SAFETY: i + 4 <= n <= the length of each slice.
         let (x, y, w) = unsafe {
             (
                 _mm256_loadu_pd(xs.as_ptr().add(i)),
@@ -457,26 +478,35 @@ unsafe fn vote_avx2(
             interior,
             _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d2, inner2), w),
         );
-        i += 4;
+        i += LANES;
     }
     let lanes = |v: __m256d| {
-        let mut a = [0.0f64; 4];
+        let mut a = [0.0f64; LANES];
         // SAFETY: `a` holds four f64.
         unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
         a
     };
-    let (mut count, mut interior, mut err) = (lanes(count), lanes(interior), lanes(err));
-    vote_tail(
-        xs,
-        ys,
-        ws,
-        c,
-        &b,
-        whole..n,
-        (&mut count[0], &mut interior[0], &mut err[0]),
-    );
-    let sum = |a: [f64; 4]| a.iter().sum::<f64>();
-    (sum(count), sum(interior), sum(err))
+    [lanes(count), lanes(interior), lanes(err)]
+}
+
+fn lanes_plain(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), b: &VoteBounds) -> LaneSums {
+    let mut sums = [[0.0f64; LANES]; 3];
+    for ((x, y), w) in xs
+        .chunks_exact(LANES)
+        .zip(ys.chunks_exact(LANES))
+        .zip(ws.chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            let (dx, dy) = (x[l] - c.0, y[l] - c.1);
+            let d2 = dx * dx + dy * dy;
+            let inlier = (d2 >= b.lo2) & (d2 <= b.hi2);
+            let e = d2.sqrt() - c.2;
+            sums[0][l] += if inlier { w[l] } else { 0.0 };
+            sums[1][l] += if d2 < b.inner2 { w[l] } else { 0.0 };
+            sums[2][l] += if inlier { e * e } else { 0.0 };
+        }
+    }
+    sums
 }
 
 /// Squared bounds of a candidate's inlier annulus and of its interior disc (none when
@@ -497,65 +527,6 @@ impl VoteBounds {
             inner2: if inner > 0.0 { inner * inner } else { -1.0 },
         }
     }
-}
-
-/// The points past the last whole set of lanes, into the first lane's sums.
-fn vote_tail(
-    xs: &[f64],
-    ys: &[f64],
-    ws: &[f64],
-    c: (f64, f64, f64),
-    b: &VoteBounds,
-    range: std::ops::Range<usize>,
-    (count, interior, err): (&mut f64, &mut f64, &mut f64),
-) {
-    for m in range {
-        let (dx, dy) = (xs[m] - c.0, ys[m] - c.1);
-        let d2 = dx * dx + dy * dy;
-        if d2 >= b.lo2 && d2 <= b.hi2 {
-            let e = d2.sqrt() - c.2;
-            *count += ws[m];
-            *err += e * e;
-        } else if d2 < b.inner2 {
-            *interior += ws[m];
-        }
-    }
-}
-
-fn vote_plain(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), threshold: f64) -> (f64, f64, f64) {
-    const LANES: usize = 4;
-    let b = VoteBounds::new(c.2, threshold);
-    let n = xs.len().min(ys.len()).min(ws.len());
-    let whole = n - n % LANES;
-    let mut count = [0.0f64; LANES];
-    let mut interior = [0.0f64; LANES];
-    let mut err = [0.0f64; LANES];
-    for ((x, y), w) in xs[..whole]
-        .chunks_exact(LANES)
-        .zip(ys[..whole].chunks_exact(LANES))
-        .zip(ws[..whole].chunks_exact(LANES))
-    {
-        for l in 0..LANES {
-            let (dx, dy) = (x[l] - c.0, y[l] - c.1);
-            let d2 = dx * dx + dy * dy;
-            let inlier = (d2 >= b.lo2) & (d2 <= b.hi2);
-            let e = d2.sqrt() - c.2;
-            count[l] += if inlier { w[l] } else { 0.0 };
-            err[l] += if inlier { e * e } else { 0.0 };
-            interior[l] += if d2 < b.inner2 { w[l] } else { 0.0 };
-        }
-    }
-    vote_tail(
-        xs,
-        ys,
-        ws,
-        c,
-        &b,
-        whole..n,
-        (&mut count[0], &mut interior[0], &mut err[0]),
-    );
-    let sum = |a: [f64; LANES]| a.iter().sum::<f64>();
-    (sum(count), sum(interior), sum(err))
 }
 
 /// Refits on the inliers of `c`, re-selects the inliers of the refined circle once and refits
@@ -770,14 +741,20 @@ mod tests {
         let xs: Vec<f64> = p.iter().map(|q| q[0]).collect();
         let ys: Vec<f64> = p.iter().map(|q| q[1]).collect();
         let ws: Vec<f64> = (0..p.len()).map(|i| 0.05 + (i % 7) as f64 / 7.0).collect();
+        let whole = p.len() / LANES * LANES;
+        let (xw, yw, ww) = (&xs[..whole], &ys[..whole], &ws[..whole]);
         for c in [(3.0, -2.0, 0.2), (3.01, -1.99, 0.21), (2.9, -2.1, 0.02)] {
-            let plain = vote_plain(&xs, &ys, &ws, c, 0.015);
-            let fast = vote(&xs, &ys, &ws, c, 0.015);
-            assert_eq!(plain.0.to_bits(), fast.0.to_bits(), "{plain:?} {fast:?}");
-            assert_eq!(plain.1.to_bits(), fast.1.to_bits(), "{plain:?} {fast:?}");
-            assert_eq!(plain.2.to_bits(), fast.2.to_bits(), "{plain:?} {fast:?}");
+            let b = VoteBounds::new(c.2, 0.015);
+            let plain = lanes_plain(xw, yw, ww, c, &b);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                let fast = unsafe { lanes_avx2(xw, yw, ww, c, &b) };
+                let bits = |s: LaneSums| s.map(|l| l.map(f64::to_bits));
+                assert_eq!(bits(plain), bits(fast), "{plain:?} {fast:?}");
+            }
         }
-        let on_it = vote_plain(&xs, &ys, &ws, (3.0, -2.0, 0.2), 0.015);
+        let on_it = vote(&xs, &ys, &ws, (3.0, -2.0, 0.2), 0.015);
         assert!(on_it.0 > 0.0 && on_it.1 > 0.0 && on_it.2 > 0.0, "{on_it:?}");
     }
 
