@@ -3,7 +3,7 @@
 //! - [`chm`]: `rasterize_canopy(&pts, res, &ChmMethod::..)` — p2r, TIN, pit-free;
 //! - [`highest`]: each cell's highest point, first-return count and two highest first
 //!   returns, gathered point by point (from a stream);
-//! - [`smooth`]: mean, median, Gaussian, closing and pit-filling filters of a raster;
+//! - [`smooth`](mod@smooth): mean, median, Gaussian, closing and pit-filling filters of a raster;
 //! - [`treetops`]: local maxima on points (lidR's `lmf`) or on a raster, and the default
 //!   detector `detect_treetops` (smoothed CHM, height-dependent window, prominence test,
 //!   heights at the apex);

@@ -7,7 +7,8 @@
 //!    knee), clusters kept if a circle explains them;
 //! 3. [`curve`]: for each candidate, circles in thin slices from 0.5 to 3 m around a stem axis
 //!    that follows the lean, and DBH at 1.3 m from a robust line through the slice diameters —
-//!    robust to one bad slice and to root flare;
+//!    robust to one bad slice and to root flare; `section`: each slice's diameter from its
+//!    cross-section (calliper widths, ellipses sharing the stem's shape);
 //! 4. `scanners`: where the scanners stood (given, the file's scan poses, or found from the
 //!    stems' lit sides and the ground returns crowding round each tripod);
 //! 5. `tree_heights`: each stem's treetop in the canopy model; [`height`]: every vegetation
@@ -20,6 +21,7 @@ pub mod curve;
 pub mod detect;
 pub mod height;
 mod scanners;
+mod section;
 pub mod stand_curve;
 mod tree_heights;
 pub mod tripods;
