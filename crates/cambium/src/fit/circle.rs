@@ -489,6 +489,8 @@ unsafe fn lanes_avx2(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), b: 
     [lanes(count), lanes(interior), lanes(err)]
 }
 
+/// The vote's lane sums in plain code: branch-free selects, point k into lane k mod 4, the
+/// order [`lanes_avx2`] adds in.
 fn lanes_plain(xs: &[f64], ys: &[f64], ws: &[f64], c: (f64, f64, f64), b: &VoteBounds) -> LaneSums {
     let mut sums = [[0.0f64; LANES]; 3];
     for ((x, y), w) in xs

@@ -763,7 +763,7 @@ pub fn inventory_over(
                 tree_id: k as u32 + 1,
                 x,
                 y,
-                z: tin.as_ref().map_or(0.0, |t| t.height(x, y)),
+                z: tin.map_or(0.0, |t| t.height(x, y)),
                 dbh_m: s.dbh,
                 height_m: h.height,
                 lean_deg: s.lean_deg,

@@ -89,7 +89,7 @@ pub(super) fn tree_heights(
             return Some(a.sees_top(ax, ay, h));
         }
         let (x, y) = (origin[0] + ax, origin[1] + ay);
-        let z = h + tin.as_ref().map_or(0.0, |t| t.height(x, y));
+        let z = h + tin.map_or(0.0, |t| t.height(x, y));
         if let Some(c) = &ceiling {
             let near = |pts: &[usize]| -> Vec<usize> {
                 pts.iter()
